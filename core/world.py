@@ -1,0 +1,283 @@
+"""Worlds as data: walls, furniture and semantic waypoints loaded from TOML.
+
+A world file describes what the paper calls S_env: the geometry the simulator
+and the costmap are built from, and the labelled places (waypoints) the robot
+knows, each with a display name, aliases and a description that the language
+layer grounds the user's words in.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+
+class WorldError(ValueError):
+    """A world file is missing, malformed or inconsistent.
+
+    The message always names the file, the place in it and what to do.
+    """
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned (before yaw) box resting on the floor."""
+
+    name: str
+    kind: str
+    x: float
+    y: float
+    sx: float
+    sy: float
+    sz: float
+    yaw: float = 0.0
+    color: tuple[float, float, float] = (0.6, 0.5, 0.4)
+
+    def corners(self) -> list[tuple[float, float]]:
+        """Footprint corners in the world frame, counter-clockwise."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        hx, hy = self.sx / 2, self.sy / 2
+        return [
+            (self.x + c * px - s * py, self.y + s * px + c * py)
+            for px, py in ((-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy))
+        ]
+
+    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
+        """Whether the point lies inside the footprint grown by ``margin``."""
+        c, s = math.cos(-self.yaw), math.sin(-self.yaw)
+        dx, dy = x - self.x, y - self.y
+        lx, ly = c * dx - s * dy, s * dx + c * dy
+        return abs(lx) <= self.sx / 2 + margin and abs(ly) <= self.sy / 2 + margin
+
+
+@dataclass(frozen=True)
+class Pose2D:
+    x: float
+    y: float
+    yaw: float = 0.0
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """A labelled place: the robot's semantic knowledge of where things are."""
+
+    id: str
+    name: str
+    aliases: tuple[str, ...]
+    description: str
+    pose: Pose2D
+
+
+@dataclass(frozen=True)
+class World:
+    name: str
+    display_name: str
+    description: str
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+    spawn: Pose2D
+    boxes: tuple[Box, ...]
+    waypoints: tuple[Waypoint, ...]
+    source: str = ""
+
+    @property
+    def width(self) -> float:
+        return self.x_max - self.x_min
+
+    @property
+    def height(self) -> float:
+        return self.y_max - self.y_min
+
+    def waypoint(self, waypoint_id: str) -> Waypoint:
+        """The waypoint with this id; KeyError names the known ids."""
+        for wp in self.waypoints:
+            if wp.id == waypoint_id:
+                return wp
+        known = ", ".join(w.id for w in self.waypoints)
+        raise KeyError(f"unknown waypoint {waypoint_id!r} in {self.name}; known: {known}")
+
+    @property
+    def waypoint_ids(self) -> tuple[str, ...]:
+        return tuple(w.id for w in self.waypoints)
+
+
+WALL_THICKNESS = 0.15
+WALL_HEIGHT = 1.0
+
+
+def _worlds_dir() -> Path:
+    return Path(str(resources.files("worlds")))
+
+
+def world_names() -> list[str]:
+    """Names of the worlds shipped in ``worlds/``."""
+    return sorted(p.stem for p in _worlds_dir().glob("*.toml"))
+
+
+def load_world(name_or_path: str | Path) -> World:
+    """Load a world by shipped name (``bookstore``) or by file path."""
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        candidate = _worlds_dir() / f"{name_or_path}.toml"
+        if not candidate.exists():
+            known = ", ".join(world_names())
+            raise WorldError(f"unknown world {str(name_or_path)!r}: choose one of {known}, or give a .toml path")
+        path = candidate
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise WorldError(f"{path}: no such world file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise WorldError(f"{path}: cannot read the world file ({exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise WorldError(f"{path}: not valid TOML ({exc}); fix the syntax at that line") from None
+    return parse_world(data, source=str(path))
+
+
+class _Fields:
+    """Typed access to one TOML table, with errors that name file and field."""
+
+    def __init__(self, source: str, where: str, table: Any) -> None:
+        self.source, self.where = source, where
+        if not isinstance(table, dict):
+            self.fail("", f"must be a table, got {type(table).__name__}")
+        self.table: dict[str, Any] = table
+
+    def fail(self, key: str, message: str) -> None:
+        place = f"{self.where}.{key}" if key and self.where else (key or self.where or "top level")
+        raise WorldError(f"{self.source}: {place}: {message}")
+
+    def get(self, key: str, kind: type | tuple[type, ...], default: Any = ...) -> Any:
+        if key not in self.table:
+            if default is ...:
+                self.fail(key, "missing required field")
+            return default
+        value = self.table[key]
+        if kind is float:
+            kind = (int, float)
+        if isinstance(value, bool) or not isinstance(value, kind):
+            want = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+            self.fail(key, f"expected {want}, got {type(value).__name__} {value!r}")
+        return value
+
+    def number(self, key: str, default: Any = ...) -> float:
+        value = self.get(key, float, default)
+        if not math.isfinite(value):
+            self.fail(key, f"must be a finite number, got {value!r}")
+        return float(value)
+
+    def vector(self, key: str, n: int, default: Any = ...) -> tuple[float, ...]:
+        value = self.get(key, list, default)
+        if len(value) != n or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value):
+            self.fail(key, f"expected a list of {n} numbers, got {value!r}")
+        if not all(math.isfinite(v) for v in value):
+            self.fail(key, f"numbers must be finite, got {value!r}")
+        return tuple(float(v) for v in value)
+
+
+def _pose(f: _Fields, key: str) -> Pose2D:
+    value = f.get(key, list)
+    if len(value) not in (2, 3):
+        f.fail(key, f"expected [x, y] or [x, y, yaw], got {value!r}")
+    x, y, *rest = f.vector(key, len(value))
+    return Pose2D(x, y, rest[0] if rest else 0.0)
+
+
+def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
+    """Validate a decoded world table and build the :class:`World`."""
+    top = _Fields(source, "", data)
+    name = top.get("name", str)
+    bounds = _Fields(source, "bounds", top.get("bounds", dict))
+    x_min, x_max = bounds.vector("x", 2)
+    y_min, y_max = bounds.vector("y", 2)
+    if x_min >= x_max or y_min >= y_max:
+        bounds.fail("", "each range must be [min, max] with min < max")
+    spawn_f = _Fields(source, "spawn", top.get("spawn", dict))
+    spawn = Pose2D(spawn_f.number("x"), spawn_f.number("y"), spawn_f.number("yaw", 0.0))
+
+    boxes: list[Box] = list(_outer_walls(x_min, x_max, y_min, y_max))
+    seen_objects: set[str] = set()
+    for i, raw in enumerate(top.get("objects", list, [])):
+        f = _Fields(source, f"objects[{i}]", raw)
+        obj_name = f.get("name", str)
+        if obj_name in seen_objects:
+            f.fail("name", f"duplicate object name {obj_name!r}: give each object its own name")
+        seen_objects.add(obj_name)
+        cx, cy = f.vector("center", 2)
+        sx, sy, sz = f.vector("size", 3)
+        if min(sx, sy, sz) <= 0:
+            f.fail("size", f"sizes must be positive, got {[sx, sy, sz]}")
+        color = f.vector("color", 3, [0.6, 0.5, 0.4])
+        yaw = math.radians(f.number("yaw_deg", 0.0))
+        boxes.append(Box(obj_name, f.get("kind", str, "furniture"), cx, cy, sx, sy, sz, yaw, color))  # type: ignore[arg-type]
+
+    waypoints: list[Waypoint] = []
+    seen_ids: set[str] = set()
+    raw_wps = top.get("waypoints", list)
+    if not raw_wps:
+        top.fail("waypoints", "a world needs at least one [[waypoints]] entry")
+    for i, raw in enumerate(raw_wps):
+        f = _Fields(source, f"waypoints[{i}]", raw)
+        wp_id = f.get("id", str)
+        if not wp_id.isidentifier() or not wp_id.islower():
+            f.fail("id", f"{wp_id!r} must be a lower-case identifier such as 'info_desk'")
+        if wp_id in seen_ids:
+            f.fail("id", f"duplicate waypoint id {wp_id!r}: each id must be unique")
+        seen_ids.add(wp_id)
+        aliases = f.get("aliases", list, [])
+        if not all(isinstance(a, str) for a in aliases):
+            f.fail("aliases", "expected a list of strings")
+        pose = _pose(f, "pose")
+        pose = Pose2D(pose.x, pose.y, math.radians(pose.yaw))
+        _check_inside(f, "pose", pose, x_min, x_max, y_min, y_max)
+        for box in boxes:
+            if box.contains(pose.x, pose.y, margin=0.1):
+                f.fail(
+                    "pose",
+                    f"({pose.x:.2f}, {pose.y:.2f}) is inside or touching {box.name!r}; "
+                    "move the waypoint into free floor",
+                )
+        waypoints.append(Waypoint(wp_id, f.get("name", str), tuple(aliases), f.get("description", str, ""), pose))
+    _check_inside(spawn_f, "", spawn, x_min, x_max, y_min, y_max)
+    for box in boxes:
+        if box.contains(spawn.x, spawn.y, margin=0.2):
+            spawn_f.fail("", f"spawn ({spawn.x:.2f}, {spawn.y:.2f}) collides with {box.name!r}; move it to free floor")
+    return World(
+        name=name,
+        display_name=top.get("display_name", str, name),
+        description=top.get("description", str, ""),
+        x_min=x_min,
+        x_max=x_max,
+        y_min=y_min,
+        y_max=y_max,
+        spawn=spawn,
+        boxes=tuple(boxes),
+        waypoints=tuple(waypoints),
+        source=source,
+    )
+
+
+def _check_inside(f: _Fields, key: str, pose: Pose2D, x_min: float, x_max: float, y_min: float, y_max: float) -> None:
+    if not (x_min < pose.x < x_max and y_min < pose.y < y_max):
+        f.fail(key, f"({pose.x:.2f}, {pose.y:.2f}) is outside the bounds x {x_min}..{x_max}, y {y_min}..{y_max}")
+
+
+def _outer_walls(x_min: float, x_max: float, y_min: float, y_max: float) -> list[Box]:
+    t, h = WALL_THICKNESS, WALL_HEIGHT
+    w, d = x_max - x_min, y_max - y_min
+    cx, cy = (x_min + x_max) / 2, (y_min + y_max) / 2
+    grey = (0.8, 0.8, 0.78)
+    return [
+        Box("wall_south", "wall", cx, y_min - t / 2, w + 2 * t, t, h, 0.0, grey),
+        Box("wall_north", "wall", cx, y_max + t / 2, w + 2 * t, t, h, 0.0, grey),
+        Box("wall_west", "wall", x_min - t / 2, cy, t, d, h, 0.0, grey),
+        Box("wall_east", "wall", x_max + t / 2, cy, t, d, h, 0.0, grey),
+    ]
