@@ -1,0 +1,1 @@
+"""Language layers: the command interpreter (words -> decision) and the narrator (state -> words)."""
