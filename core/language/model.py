@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any, Literal
 
 
-class Frame(str, Enum):
+class Frame(StrEnum):
     """The three explanation frames (Dennett's three stances)."""
 
     INTENTIONAL = "intentional"
