@@ -60,6 +60,8 @@ class RegulatedPurePursuit:
 
     def set_plan(self, poses: list[tuple[float, float]], goal_yaw: float) -> None:
         self._path = np.asarray(poses, dtype=float).reshape(-1, 2)
+        seg = np.hypot(*np.diff(self._path, axis=0).T) if len(self._path) > 1 else np.zeros(0)
+        self._to_end = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])  # arc length from each point
         self._closest = 0
         self._goal_yaw = goal_yaw
         self.xy_reached = False
@@ -70,8 +72,7 @@ class RegulatedPurePursuit:
         if len(path) == 0:
             return 0.0
         i = self._closest
-        rest = float(np.sum(np.linalg.norm(np.diff(path[i:], axis=0), axis=1))) if i < len(path) - 1 else 0.0
-        return rest + math.dist((pose.x, pose.y), path[i])
+        return float(self._to_end[i]) + math.dist((pose.x, pose.y), path[i])
 
     def _update_closest(self, pose: Pose2D) -> None:
         path = self._path

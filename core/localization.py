@@ -23,7 +23,8 @@ from core.world import Pose2D
 class LocalizerParams:
     max_residual: float = 0.25  # returns farther than this from any obstacle are ignored
     min_points: int = 40
-    iterations: int = 5
+    iterations: int = 3
+    max_points: int = 180  # every other ray is plenty for a fix
     max_correction: float = 0.3  # m; a larger jump is rejected as a bad fit
     good_fit_rms: float = 0.05
     fix_sigma: float = 0.03  # position sigma after a good fix
@@ -79,6 +80,8 @@ class ScanMatcher:
         if len(points) < p.min_points:
             return None
         x, y, th = guess.x, guess.y, guess.yaw
+        if len(points) > p.max_points:
+            points = points[:: math.ceil(len(points) / p.max_points)]
         px, py = points[:, 0], points[:, 1]
         rms, used = math.inf, 0
         for _ in range(p.iterations):

@@ -20,7 +20,7 @@ from core._quiet import quiet_fds
 with quiet_fds():
     import pybullet as p
 
-from core.world import Pose2D, World
+from core.world import Box, Pose2D, World
 
 PHYSICS_HZ = 240
 ODOM_EVERY = 8  # 30 Hz, as the Gazebo diff-drive plugin publishes
@@ -123,20 +123,7 @@ class Simulator:
             self._plane = p.createMultiBody(0, plane, physicsClientId=cid)
             p.changeDynamics(self._plane, -1, lateralFriction=1.0, physicsClientId=cid)
             for box in world.boxes:
-                half = [box.sx / 2, box.sy / 2, box.sz / 2]
-                col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
-                vis = p.createVisualShape(
-                    p.GEOM_BOX, halfExtents=half, rgbaColor=[*box.color, 1.0], physicsClientId=cid
-                )
-                body = p.createMultiBody(
-                    0,
-                    col,
-                    vis,
-                    basePosition=[box.x, box.y, box.sz / 2],
-                    baseOrientation=p.getQuaternionFromEuler([0, 0, box.yaw]),
-                    physicsClientId=cid,
-                )
-                self._box_ids[body] = box.name
+                self.add_obstacle(box)
             self.robot = p.loadURDF(
                 urdf_path(),
                 basePosition=[start.x, start.y, 0.0],
@@ -184,6 +171,22 @@ class Simulator:
     def time(self) -> float:
         """Simulation time in seconds."""
         return self.tick / PHYSICS_HZ
+
+    def add_obstacle(self, box: Box) -> None:
+        """Drop a box into the physics world only: the map does not know it (a person, a cart)."""
+        cid = self.client
+        half = [box.sx / 2, box.sy / 2, box.sz / 2]
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[*box.color, 1.0], physicsClientId=cid)
+        body = p.createMultiBody(
+            0,
+            col,
+            vis,
+            basePosition=[box.x, box.y, box.sz / 2],
+            baseOrientation=p.getQuaternionFromEuler([0, 0, box.yaw]),
+            physicsClientId=cid,
+        )
+        self._box_ids[body] = box.name
 
     # ---- actuation -------------------------------------------------------
     def set_cmd_vel(self, linear: float, angular: float) -> tuple[float, float]:

@@ -158,7 +158,7 @@ class _Fields:
     def get(self, key: str, kind: type | tuple[type, ...], default: Any = ...) -> Any:
         if key not in self.table:
             if default is ...:
-                self.fail(key, "missing required field")
+                self.fail(key, f"missing required field; add `{key} = ...` here")
             return default
         value = self.table[key]
         if kind is float:
@@ -175,8 +175,8 @@ class _Fields:
         return float(value)
 
     def vector(self, key: str, n: int, default: Any = ...) -> tuple[float, ...]:
-        value = self.get(key, list, default)
-        if len(value) != n or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value):
+        value = self.get(key, (list, int, float, str, dict), default)
+        if not isinstance(value, list) or len(value) != n or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value):
             self.fail(key, f"expected a list of {n} numbers, got {value!r}")
         if not all(math.isfinite(v) for v in value):
             self.fail(key, f"numbers must be finite, got {value!r}")

@@ -1,0 +1,124 @@
+"""The ``mentalist`` command line: the app, headless drives, scripted sessions, tools.
+
+Headless commands import only ``core``; the Textual app is imported only by
+the commands that open it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+
+class UsageError(Exception):
+    """Bad arguments or input: printed as one clear line, exit status 2."""
+
+
+def _world(name: str):
+    from core.world import WorldError, load_world
+
+    try:
+        return load_world(name)
+    except WorldError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def cmd_worlds(args: argparse.Namespace) -> int:
+    from core.world import load_world, world_names
+
+    out = []
+    for name in world_names():
+        w = load_world(name)
+        out.append(
+            {"world": w.name, "name": w.display_name, "waypoints": [{"id": p.id, "name": p.name} for p in w.waypoints]}
+        )
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    for w in out:
+        print(f"{w['world']} ({w['name']}): {len(w['waypoints'])} waypoints")
+        for p in w["waypoints"]:
+            print(f"  {p['id']:<14} {p['name']}")
+    return 0
+
+
+def cmd_goto(args: argparse.Namespace) -> int:
+    from core.drive import drive_to
+
+    world = _world(args.world)
+    if args.waypoint not in world.waypoint_ids:
+        raise UsageError(f"unknown waypoint {args.waypoint!r} in {world.name}; known: {', '.join(world.waypoint_ids)}")
+    report = drive_to(world, args.waypoint, seed=args.seed, timeout=args.timeout)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        r = report
+        print(
+            f"{r.world} -> {r.waypoint} (seed {r.seed}): {r.status}"
+            + (f" [{r.error_code}] {r.error_msg}" if r.error_msg else "")
+        )
+        print(
+            f"  sim time {r.sim_time:.1f} s, wall time {r.wall_time:.2f} s, real-time factor {r.real_time_factor:.1f}x"
+        )
+        print(f"  final pose (truth)    x={r.truth.x:.3f} y={r.truth.y:.3f} yaw={r.truth.yaw:.3f}")
+        print(f"  final pose (belief)   x={r.belief.x:.3f} y={r.belief.y:.3f} yaw={r.belief.yaw:.3f}")
+        print(f"  final pose (odometry) x={r.odometry.x:.3f} y={r.odometry.y:.3f} yaw={r.odometry.yaw:.3f}")
+        print(f"  goal                  x={r.goal.x:.3f} y={r.goal.y:.3f} yaw={r.goal.yaw:.3f}")
+        print(f"  position error {r.position_error:.3f} m (truth to goal), belief error {r.belief_error:.3f} m")
+        print(f"  path length {r.path_length:.2f} m (plan {r.plan_length:.2f} m), recoveries {r.recoveries}")
+    return 0 if report.status == "SUCCEEDED" else 1
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from core.bench import run_benchmarks
+
+    return run_benchmarks(as_json=args.json, quick=args.quick)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mentalist", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command")
+
+    p = sub.add_parser("worlds", help="list the worlds and their waypoints")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_worlds)
+
+    p = sub.add_parser("goto", help="drive headless from the spawn to a waypoint and report")
+    p.add_argument("world")
+    p.add_argument("waypoint")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--timeout", type=float, default=600.0, help="sim seconds before giving up")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_goto)
+
+    p = sub.add_parser("bench", help="run the benchmarks and print each figure beside its target")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return args.func(args)
+    except UsageError as exc:
+        print(f"mentalist: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        # Output piped into `head` and the like: not an error of ours.
+        sys.stderr.close()
+        return 0
+    except KeyboardInterrupt:
+        print("mentalist: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
