@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/mentalist
+	$(VENV)/bin/mentalist $(ARGS)
 
 test: $(STAMP)
 	$(PY) -m ruff check .

@@ -1,0 +1,127 @@
+"""Benchmarks: commands that print figures, each beside its target.
+
+``mentalist bench`` runs them all in one process so that ratios (full stack
+against physics alone) are measured under the same load on a noisy machine.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+from core.costmap import Costmap
+from core.planner import GridPlanner
+from core.robot import Robot, RobotConfig
+from core.sim import PHYSICS_HZ, Simulator
+from core.world import load_world
+
+
+@dataclass(frozen=True)
+class Figure:
+    group: str
+    name: str
+    value: float
+    unit: str
+    target: str = ""  # e.g. ">= 0.5", "< 20"
+    ok: bool | None = None  # None when there is no target
+
+    def row(self) -> str:
+        verdict = "" if self.ok is None else ("ok" if self.ok else "MISSED")
+        return f"{self.group:<10} {self.name:<42} {self.value:>12.3f} {self.unit:<8} {self.target:<10} {verdict}"
+
+
+def _check(value: float, target: str) -> bool | None:
+    if not target:
+        return None
+    op, num = target.split()
+    bound = float(num)
+    return {"<": value < bound, "<=": value <= bound, ">": value > bound, ">=": value >= bound}[op]
+
+
+def figure(group: str, name: str, value: float, unit: str, target: str = "") -> Figure:
+    return Figure(group, name, float(value), unit, target, _check(value, target))
+
+
+def bench_sim(quick: bool = False) -> list[Figure]:
+    """Physics-only speed against the full stack (sim + lidar + localization + planner + controller)."""
+    world = load_world("bookstore")
+    steps = PHYSICS_HZ * (10 if quick else 30)
+    with Simulator(world) as sim:
+        sim.set_cmd_vel(0.2, 0.4)  # circles in the open: contacts with the floor only
+        t0 = time.perf_counter()
+        sim.step(steps)
+        physics_wall = time.perf_counter() - t0
+    physics_rate = steps / physics_wall
+    physics_rtf = physics_rate / PHYSICS_HZ
+
+    goals = ["wellness", "fantasy", "internet"] if quick else ["wellness", "fantasy", "internet", "cash", "entrance"]
+    with Robot(world, RobotConfig(seed=0)) as robot:
+        t0 = time.perf_counter()
+        for wp in goals:
+            robot.goto(world.waypoint(wp))
+            while robot.navigator.active:
+                robot.step()
+        stack_wall = time.perf_counter() - t0
+        stack_rtf = robot.time / stack_wall
+    return [
+        figure("sim", "physics-only steps/s (240 Hz)", physics_rate, "steps/s"),
+        figure("sim", "physics-only real-time factor", physics_rtf, "x"),
+        figure("sim", "full stack real-time factor", stack_rtf, "x"),
+        figure("sim", "full stack / physics-only RTF", stack_rtf / physics_rtf, "ratio", ">= 0.5"),
+    ]
+
+
+def bench_planner(quick: bool = False) -> list[Figure]:
+    """Plan time between every pair of waypoints (and the spawn), both worlds."""
+    times: list[float] = []
+    for name in ("bookstore", "small_house"):
+        world = load_world(name)
+        planner = GridPlanner(Costmap(world))
+        points = [(world.spawn.x, world.spawn.y)] + [(w.pose.x, w.pose.y) for w in world.waypoints]
+        pairs = list(itertools.permutations(points, 2))
+        if quick:
+            pairs = pairs[::4]
+        for a, b in pairs:
+            t0 = time.perf_counter()
+            planner.plan(a, b)
+            times.append((time.perf_counter() - t0) * 1e3)
+    times.sort()
+    return [
+        figure("planner", f"plan time median ({len(times)} plans)", statistics.median(times), "ms"),
+        figure("planner", "plan time p95", times[int(0.95 * (len(times) - 1))], "ms"),
+        figure("planner", "plan time max", times[-1], "ms", "< 20"),
+    ]
+
+
+BENCHMARKS: dict[str, Callable[[bool], list[Figure]]] = {
+    "sim": bench_sim,
+    "planner": bench_planner,
+}
+
+
+def machine() -> str:
+    import os
+
+    return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
+
+
+def run_benchmarks(as_json: bool = False, quick: bool = False, only: list[str] | None = None) -> int:
+    """Run the benchmarks, print one table (or JSON); exit status 0 even when a target is missed."""
+    figures: list[Figure] = []
+    for name, fn in BENCHMARKS.items():
+        if only and name not in only:
+            continue
+        figures.extend(fn(quick))
+    if as_json:
+        print(json.dumps({"machine": machine(), "figures": [asdict(f) for f in figures]}, indent=2))
+    else:
+        print(f"machine: {machine()}")
+        print(f"{'group':<10} {'figure':<42} {'value':>12} {'unit':<8} {'target':<10}")
+        for f in figures:
+            print(f.row())
+    return 0
