@@ -1,6 +1,8 @@
 # The two set-up commands of the README: `make run` and `make test`.
 # Both create and use the virtual environment in .venv.
 PYTHON ?= python3.11
+# The main job; the TUI once it lands.
+ARGS ?= goto bookstore wellness
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
