@@ -176,7 +176,8 @@ class _Fields:
 
     def vector(self, key: str, n: int, default: Any = ...) -> tuple[float, ...]:
         value = self.get(key, (list, int, float, str, dict), default)
-        if not isinstance(value, list) or len(value) != n or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value):
+        numeric = isinstance(value, list) and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        if not numeric or len(value) != n:
             self.fail(key, f"expected a list of {n} numbers, got {value!r}")
         if not all(math.isfinite(v) for v in value):
             self.fail(key, f"numbers must be finite, got {value!r}")
