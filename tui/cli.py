@@ -71,6 +71,79 @@ def cmd_goto(args: argparse.Namespace) -> int:
     return 0 if report.status == "SUCCEEDED" else 1
 
 
+def cmd_script(args: argparse.Namespace) -> int:
+    from core.language.backends import BackendError
+    from core.scenario import ScenarioError, load_scenario
+    from core.script import run_script
+
+    try:
+        scenario = load_scenario(args.scenario)
+        if args.frame:
+            from core.session import FramePolicy
+
+            FramePolicy(args.frame)  # validates the name before anything starts
+    except (ScenarioError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    out = args.out
+    try:
+        result = run_script(
+            scenario,
+            frame=args.frame,
+            seed=args.seed,
+            llm=args.llm,
+            fast=args.fast,
+            out=out,
+            transcript=args.transcript,
+        )
+    except BackendError as exc:
+        raise UsageError(str(exc)) from None
+    if args.json:
+        print(
+            json.dumps(
+                {k: v for k, v in result.__dict__.items() if k != "transcript"}
+                | {"utterances": len(result.transcript)},
+                indent=2,
+            )
+        )
+    else:
+        for line in result.transcript:
+            who = "USER " if line["role"] == "user" else f"ROBOT [{line['frame']}]"
+            print(f"{line['t']:7.1f}  {who}: {line['text']}")
+        print(
+            f"-- {result.scenario}: {result.world}, seed {result.seed}, frame {result.frame}, "
+            f"{result.backend}; {result.sim_time:.1f} s sim in {result.wall_time:.1f} s wall"
+        )
+        if out:
+            print(
+                f"-- recorded to {out}"
+                + (f" (recording failed: {result.recording_error})" if result.recording_error else "")
+            )
+        for notice in result.notices:
+            print(f"-- notice: {notice}")
+    return 1 if result.timeouts or result.recording_error else 0
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    from core.recording import RecordingError, inspect
+
+    try:
+        info = inspect(args.recording)
+    except RecordingError as exc:
+        raise UsageError(str(exc)) from None
+    if args.json:
+        print(json.dumps(info, indent=2, default=str))
+        return 0
+    print(
+        f"{info['path']}: {info['message_count']} messages, {info['duration']:.1f} s"
+        + ("" if info["complete"] else f" -- CUT SHORT: {info['truncated_reason']}")
+    )
+    for meta_key, meta_value in sorted(info["metadata"].items()):
+        print(f"  {meta_key:<24} {meta_value}")
+    for topic in info["topics"]:
+        print(f"  {topic['topic']:<18} {topic['type']:<28} {topic['count']:>7}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from core.bench import run_benchmarks
 
@@ -92,6 +165,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=600.0, help="sim seconds before giving up")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_goto)
+
+    p = sub.add_parser("script", help="play a scenario headless (and record it)")
+    p.add_argument("scenario", help="a scenario .toml, or the name of a shipped one (see scenarios/)")
+    p.add_argument("--frame", help="intentional | teleological | mechanistic (aliases ok) | draw (from the seed)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--llm", default="rules", help="language backend (default: rules)")
+    p.add_argument("--fast", action="store_true", help="as fast as possible instead of real time")
+    p.add_argument("--out", help="record to this .mcap file")
+    p.add_argument("--transcript", help="write the transcript (JSONL) here")
+    p.add_argument("--json", action="store_true", help="print a summary as JSON")
+    p.set_defaults(func=cmd_script)
+
+    p = sub.add_parser("inspect", help="topics, types, counts, duration and metadata of a recording")
+    p.add_argument("recording")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_inspect)
 
     p = sub.add_parser("bench", help="run the benchmarks and print each figure beside its target")
     p.add_argument("--json", action="store_true")

@@ -1,0 +1,546 @@
+"""The session core, shared by the TUI, scripted runs and replay.
+
+:class:`SessionCore` is synchronous and deterministic: one control cycle per
+:meth:`SessionCore.tick` (sim, navigation, perception, deliberation,
+narration, recording). :class:`Session` runs it as asyncio tasks — the sim
+loop, the command layer and the narration layer — in real time or as fast
+as possible. In fast mode the sim waits while the language layers work, so a
+scripted run gives the same trajectory whatever the machine or the model's
+speed; in real time the robot keeps driving while a model thinks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import random
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from core.bdi import Action, Agent, Event, Percept
+from core.language.model import Decision, Frame, NavState, PoseState, Snapshot, TargetState, Utterance
+from core.navigator import GoalStatus, NavEvent
+from core.robot import CONTROL_DT, Robot, RobotConfig
+from core.sim import SCAN_EVERY
+from core.world import World
+
+CONFIDENCE_RADIUS = 0.1  # m: confidence = P(the true position is within this of the belief)
+
+
+class Interpreter(Protocol):
+    def interpret(
+        self, text: str, world: World, snapshot: Snapshot | None = None, rng: random.Random | None = None
+    ) -> Decision: ...
+
+
+class Narrator(Protocol):
+    def narrate(
+        self,
+        situation: str,
+        frame: Frame,
+        snapshot: Snapshot,
+        decision: Decision | None = None,
+        rng: random.Random | None = None,
+    ) -> Utterance: ...
+
+
+class RecorderLike(Protocol):
+    error: str | None
+
+    def odom(
+        self,
+        t: float,
+        topic: str,
+        x: float,
+        y: float,
+        yaw: float,
+        v: float,
+        w: float,
+        cov: Any = None,
+        frame_id: str = "odom",
+        child_frame_id: str = "base_footprint",
+    ) -> None: ...
+    def tf(self, t: float, transforms: list[tuple[str, str, float, float, float]]) -> None: ...
+    def cmd_vel(self, t: float, linear_x: float, angular_z: float) -> None: ...
+    def scan(self, t: float, ranges: Any) -> None: ...
+    def occupancy_grid(self, t: float, cost: Any, resolution: float, origin_x: float, origin_y: float) -> None: ...
+    def plan(self, t: float, poses: list[tuple[float, float]]) -> None: ...
+    def json(self, t: float, topic: str, payload: dict) -> None: ...
+    def close(self) -> None: ...
+
+
+def confidence_from_sigma(sigma: float) -> float:
+    """P(|true - believed| < CONFIDENCE_RADIUS) for an isotropic Gaussian with total sigma."""
+    if sigma <= 1e-9:
+        return 1.0
+    return 1.0 - math.exp(-(CONFIDENCE_RADIUS**2) / (sigma**2))
+
+
+@dataclass(frozen=True)
+class SessionEvent:
+    """Something the UI may show: kind is utterance | user | tick | frame | notice | transition | nav."""
+
+    kind: str
+    t: float
+    data: dict[str, Any] = field(default_factory=dict)
+    utterance: Utterance | None = None
+
+
+class FramePolicy:
+    """How the frame is chosen: fixed (switchable any time), drawn from a seed, or scheduled by a scenario."""
+
+    def __init__(self, frame: Frame | str = Frame.INTENTIONAL, seed: int = 0) -> None:
+        if isinstance(frame, str) and frame.strip().lower() in ("draw", "random", "counterbalance"):
+            # Counterbalancing: each session's frame drawn from its seed alone.
+            self.initial = random.Random(f"frame-{seed}").choice(list(Frame))
+            self.mode = "drawn"
+        else:
+            self.initial = Frame.parse(frame) if isinstance(frame, str) else frame
+            self.mode = "fixed"
+
+
+class SessionCore:
+    """Sim, navigation, BDI, narration and recording, one control cycle at a time."""
+
+    def __init__(
+        self,
+        world: World,
+        *,
+        interpreter: Interpreter,
+        narrator: Narrator,
+        seed: int = 0,
+        frame: Frame | str = Frame.INTENTIONAL,
+        recorder: RecorderLike | None = None,
+        transcript: str | Path | None = None,
+        backend: str = "rules",
+        robot: Robot | None = None,
+    ) -> None:
+        self.world = world
+        self.seed = seed
+        self.interpreter = interpreter
+        self.narrator = narrator
+        self.backend = backend
+        self.policy = FramePolicy(frame, seed)
+        self.robot = robot or Robot(world, RobotConfig(seed=seed))
+        self.agent = Agent(world, self.policy.initial)
+        # Separate streams so that narration (which differs per frame) never
+        # shifts the draws that decide behaviour.
+        self.decision_rng = random.Random(f"decide-{seed}")
+        self.narration_rng = random.Random(f"narrate-{seed}")
+        self.recorder = recorder
+        self._transcript = open(transcript, "w", encoding="utf-8") if transcript else None  # noqa: SIM115
+        self.transcript: list[dict[str, Any]] = []
+        self.notices: list[str] = []
+        self._listeners: list[Callable[[SessionEvent], None]] = []
+        self._nav_events: list[NavEvent] = []
+        self._recovery = ""
+        self._last_plan_id: int | None = None
+        self._recorder_error_reported = False
+        self.robot.navigator.subscribe(self._nav_events.append)
+        self.closed = False
+        if recorder:
+            cm = self.robot.costmap
+            self._record(lambda r: r.occupancy_grid(0.0, cm.cost, cm.params.resolution, *cm.origin))
+        self._deliberate([Event(0.0, "session_start", {"world": world.name, "seed": seed})])
+        self._record_json("/frame", {"t": 0.0, "frame": self.frame.value, "cause": self.policy.mode})
+
+    # ---- plumbing -------------------------------------------------------
+    def subscribe(self, listener: Callable[[SessionEvent], None]) -> None:
+        self._listeners.append(listener)
+
+    def _emit(self, event: SessionEvent) -> None:
+        for listener in self._listeners:
+            try:
+                listener(event)
+            except Exception as exc:  # a broken listener must not stop the robot
+                self.notices.append(f"listener error: {exc}")
+
+    def _record(self, write: Callable[[RecorderLike], None]) -> None:
+        r = self.recorder
+        if r is None or r.error:
+            return
+        try:
+            write(r)
+        except Exception as exc:
+            r.error = r.error or str(exc)
+        if r.error and not self._recorder_error_reported:
+            self._recorder_error_reported = True
+            self.notice(f"recording stopped: {r.error}; the session goes on", level="error")
+
+    def _record_json(self, topic: str, payload: dict[str, Any]) -> None:
+        self._record(lambda r: r.json(payload.get("t", self.time), topic, payload))
+
+    def notice(self, text: str, level: str = "warning") -> None:
+        """A visible notice, kept in the recording's /events."""
+        self.notices.append(text)
+        self._record_json("/events", {"t": self.time, "type": "notice", "payload": {"level": level, "text": text}})
+        self._emit(SessionEvent("notice", self.time, {"text": text, "level": level}))
+
+    @property
+    def time(self) -> float:
+        return self.robot.time
+
+    @property
+    def frame(self) -> Frame:
+        return self.agent.frame
+
+    # ---- state ----------------------------------------------------------
+    def snapshot(self) -> Snapshot:
+        """The belief state now: the only source of numbers in the robot's speech."""
+        robot = self.robot
+        pose = robot.pose
+        goal = robot.navigator.goal
+        target = None
+        if goal is not None:
+            wp = next((w for w in self.world.waypoints if w.id == goal.label), None)
+            target = TargetState(goal.label, wp.name if wp else goal.label, goal.pose.x, goal.pose.y, goal.pose.yaw)
+            fb = goal.feedback
+            nav = NavState(
+                goal.status.name,
+                fb.distance_remaining,
+                fb.estimated_time_remaining,
+                fb.navigation_time,
+                fb.number_of_recoveries,
+                goal.error_msg,
+            )
+        else:
+            nav = NavState("IDLE")
+        return Snapshot(
+            t=self.time,
+            world=self.world.name,
+            pose=PoseState(pose.x, pose.y, pose.yaw),
+            confidence=confidence_from_sigma(robot.position_sigma),
+            position_source="odometry",
+            target=target,
+            nav=nav,
+            cmd_vel_linear=robot.cmd[0],
+            cmd_vel_angular=robot.cmd[1],
+            places=tuple(w.name for w in self.world.waypoints),
+            recovery=self._recovery,
+        )
+
+    def _percept(self, snap: Snapshot) -> Percept:
+        return Percept(
+            snap.pose.x,
+            snap.pose.y,
+            snap.pose.yaw,
+            snap.confidence,
+            snap.nav.status,
+            snap.target.id if snap.target else None,
+            snap.nav.distance_remaining,
+            snap.nav.eta,
+            snap.nav.recoveries,
+            snap.cmd_vel_linear,
+            snap.cmd_vel_angular,
+        )
+
+    # ---- the cycle ------------------------------------------------------
+    def tick(self) -> None:
+        """One 20 Hz control cycle."""
+        if self.closed:
+            return
+        robot = self.robot
+        robot.step()
+        events = [self._bdi_event(e) for e in self._nav_events]
+        self._nav_events.clear()
+        self._record_tick()
+        snap = self.snapshot()
+        self.agent.perceive(self._percept(snap))
+        if events:
+            self._deliberate(events)
+        self._emit(SessionEvent("tick", self.time, {"snapshot": snap}))
+
+    def _bdi_event(self, e: NavEvent) -> Event:
+        kind = {
+            "accepted": "goal_accepted",
+            "executing": "goal_accepted",
+            "succeeded": "goal_reached",
+            "aborted": "goal_aborted",
+            "canceled": "goal_canceled",
+            "recovery": "recovery",
+        }.get(e.kind, f"nav_{e.kind}")
+        if e.kind == "recovery":
+            self._recovery = e.detail
+        payload = {
+            "goal_id": e.goal.goal_id,
+            "target": e.goal.label,
+            "status": e.goal.status.name,
+            "detail": e.detail,
+            "error_code": e.goal.error_code,
+        }
+        if e.kind == "canceled" and e.goal.error_code == "PREEMPTED":
+            payload["preempted"] = True
+        return Event(e.t, kind, payload)
+
+    def _record_tick(self) -> None:
+        if self.recorder is None or self.recorder.error:
+            return
+        robot, t = self.robot, self.time
+        odom = robot.sim.odom
+        truth = robot.truth
+        tv, tw = robot.sim.ground_truth_twist()
+        m2o = robot.localizer.map_to_odom if robot.localizer else None
+        plan = robot.navigator.plan
+        goal = robot.navigator.goal
+
+        def write(r: RecorderLike) -> None:
+            r.odom(t, "/odom", odom.x, odom.y, odom.yaw, odom.v, odom.w, odom.cov)
+            r.odom(t, "/ground_truth", truth.x, truth.y, truth.yaw, tv, tw, None, frame_id="map")
+            tfs = [("odom", "base_footprint", odom.x, odom.y, odom.yaw)]
+            if m2o is not None:
+                tfs.insert(0, ("map", "odom", m2o.x, m2o.y, m2o.yaw))
+            r.tf(t, tfs)
+            r.cmd_vel(t, *robot.cmd)
+            if robot.scan is not None and robot.sim.tick % SCAN_EVERY == 0:
+                r.scan(t, robot.scan.ranges)
+            if plan is not None and goal is not None and goal.goal_id != self._last_plan_id:
+                r.plan(t, plan.poses)
+
+        self._record(write)
+        if plan is not None and goal is not None:
+            self._last_plan_id = goal.goal_id
+
+    def _deliberate(self, events: list[Event]) -> None:
+        now = self.time
+        n = len(self.agent.transitions)
+        actions = self.agent.step(now, events)
+        for event in events:
+            self._record_json("/events", {"t": event.t, "type": event.type, "payload": _jsonable(event.payload)})
+        for tr in self.agent.transitions[n:]:
+            self._record_json("/bdi/transition", _jsonable(tr.to_dict()))
+            self._emit(SessionEvent("transition", now, {"transition": tr}))
+        rejected = False
+        for action in actions:
+            if rejected and action.kind == "say" and action.situation in ("move", "move_random"):
+                continue  # the rejection was already said
+            rejected = self._execute(action) or rejected
+
+    def _execute(self, action: Action) -> bool:
+        """Carry out one action; True when a move was rejected at once."""
+        robot = self.robot
+        if action.kind == "move" and action.target:
+            goal = robot.goto(self.world.waypoint(action.target))
+            # A goal that fails at once (occupied, off the map, no path) is "rejected".
+            if goal.status == GoalStatus.ABORTED:
+                self._nav_events = [e for e in self._nav_events if e.kind not in ("aborted", "accepted")]
+                self._deliberate(
+                    [Event(self.time, "goal_rejected", {"target": action.target, "error": goal.error_msg})]
+                )
+                return True
+            return False
+        if action.kind == "stop":
+            robot.cancel()
+        elif action.kind == "say":
+            self.speak(action.situation, action.decision)
+        return False
+
+    # ---- language -------------------------------------------------------
+    def user_input(self, text: str, decision: Decision) -> None:
+        """The user said ``text`` and the command layer decided ``decision``: act and reply."""
+        line = {"t": self.time, "role": "user", "frame": self.frame.value, "text": text, "decision": decision.to_dict()}
+        self._log_line(line)
+        self._emit(SessionEvent("user", self.time, line))
+        self._deliberate([Event(self.time, "user_input", {"text": text, "decision": decision})])
+
+    def decide(self, text: str) -> Decision:
+        """Run the command layer (synchronously)."""
+        return self.interpreter.interpret(text, self.world, self.snapshot(), self.decision_rng)
+
+    def say(self, text: str) -> Decision:
+        """Decide and act on one user utterance (synchronous convenience for headless use)."""
+        decision = self.decide(text)
+        self.user_input(text, decision)
+        return decision
+
+    def speak(self, situation: str, decision: Decision | None = None) -> Utterance:
+        """Narrate the current state for ``situation`` in the active frame, log and publish it."""
+        snap = self.snapshot()
+        utt = self.narrator.narrate(situation, self.frame, snap, decision, self.narration_rng)
+        self.publish_utterance(utt, snap)
+        return utt
+
+    def publish_utterance(self, utt: Utterance, snap: Snapshot, extra: dict[str, Any] | None = None) -> None:
+        line = {
+            "t": snap.t,
+            "role": "robot",
+            "frame": utt.frame.value,
+            "text": utt.text,
+            "source": utt.source,
+            "situation": utt.situation,
+            "state": snap.to_dict(),
+        }
+        if extra:
+            line.update(extra)
+        self._log_line(line)
+        self._emit(SessionEvent("utterance", snap.t, line, utterance=utt))
+
+    def _log_line(self, line: dict[str, Any]) -> None:
+        line = _jsonable(line)
+        self.transcript.append(line)
+        self._record_json("/chat", line)
+        if self._transcript:
+            self._transcript.write(json.dumps(line, ensure_ascii=False) + "\n")
+            self._transcript.flush()
+
+    def set_frame(self, frame: Frame | str, cause: str = "user") -> Frame:
+        """Switch the explanation frame; it applies from the next utterance, logged as an event."""
+        new = Frame.parse(frame) if isinstance(frame, str) else frame
+        if new != self.frame:
+            self._deliberate([Event(self.time, "frame_changed", {"frame": new.value, "cause": cause})])
+            self._record_json("/frame", {"t": self.time, "frame": new.value, "cause": cause})
+            self._emit(SessionEvent("frame", self.time, {"frame": new.value, "cause": cause}))
+        return new
+
+    def close(self) -> None:
+        """Finalize the recording and the transcript; idempotent."""
+        if self.closed:
+            return
+        self.closed = True
+        if self.recorder is not None:
+            with contextlib.suppress(Exception):
+                self.recorder.close()
+        if self._transcript:
+            self._transcript.close()
+        self.robot.close()
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain JSON values: dataclasses and enums flattened, non-finite floats to None."""
+    if isinstance(obj, Decision):
+        return obj.to_dict()
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, str | int | bool) or obj is None:
+        return obj
+    if hasattr(obj, "value"):
+        return obj.value
+    return str(obj)
+
+
+class Session:
+    """Runs a :class:`SessionCore` as asyncio tasks: the sim loop and the command layer.
+
+    ``realtime=True`` paces the sim to the wall clock (times ``speed``);
+    ``realtime=False`` runs as fast as possible and holds the sim while the
+    language layer works.
+    """
+
+    def __init__(self, core: SessionCore, *, realtime: bool = True, speed: float = 1.0) -> None:
+        self.core = core
+        self.realtime = realtime
+        self.speed = speed
+        self._inputs: asyncio.Queue[str] = asyncio.Queue()
+        self._busy = 0
+        self._idle = asyncio.Event()
+        self._idle.set()
+        self._ticked = asyncio.Event()
+        self._tasks: list[asyncio.Task] = []
+        self.paused = False
+        self.wall_start = 0.0
+        self.sim_start = 0.0
+
+    async def __aenter__(self) -> Session:
+        self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+    def start(self) -> None:
+        self.wall_start, self.sim_start = time.monotonic(), self.core.time
+        self._tasks = [
+            asyncio.create_task(self._sim_loop(), name="sim"),
+            asyncio.create_task(self._input_loop(), name="commands"),
+        ]
+
+    async def stop(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        self._tasks = []
+        self.core.close()
+
+    @property
+    def real_time_factor(self) -> float:
+        wall = time.monotonic() - self.wall_start
+        return (self.core.time - self.sim_start) / wall if wall > 0 else 0.0
+
+    def submit(self, text: str) -> None:
+        """Queue a user utterance for the command layer (returns at once)."""
+        self._busy += 1
+        self._idle.clear()
+        self._inputs.put_nowait(text)
+
+    async def say(self, text: str) -> None:
+        """Submit and wait until the command layer has handled it."""
+        self.submit(text)
+        await self._idle.wait()
+
+    async def wait_ticks(self) -> None:
+        await self._ticked.wait()
+
+    async def wait_sim(self, seconds: float) -> None:
+        """Wait for ``seconds`` of simulation time."""
+        end = self.core.time + seconds - 1e-9
+        while self.core.time < end:
+            await self._ticked.wait()
+
+    async def wait_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Wait until ``predicate()`` holds or ``timeout`` sim seconds pass; returns whether it held."""
+        end = self.core.time + timeout
+        while not predicate():
+            if self.core.time >= end:
+                return False
+            await self._ticked.wait()
+        return True
+
+    async def _sim_loop(self) -> None:
+        next_wall = time.monotonic()
+        while True:
+            if self.paused:
+                await asyncio.sleep(0.05)
+                next_wall = time.monotonic()
+                continue
+            if not self.realtime:
+                await self._idle.wait()
+            try:
+                self.core.tick()
+            except Exception as exc:  # a fault in one cycle is shown; the session goes on
+                self.core.notice(f"simulation error: {exc}", level="error")
+            ticked, self._ticked = self._ticked, asyncio.Event()
+            ticked.set()
+            if self.realtime:
+                next_wall += CONTROL_DT / self.speed
+                delay = next_wall - time.monotonic()
+                if delay < -0.5:  # fell far behind (a slow machine): do not try to catch up
+                    next_wall = time.monotonic()
+                await asyncio.sleep(max(0.0, delay))
+            else:
+                await asyncio.sleep(0)
+
+    async def _input_loop(self) -> None:
+        while True:
+            text = await self._inputs.get()
+            try:
+                decision = await self._decide(text)
+                self.core.user_input(text, decision)
+            except Exception as exc:
+                self.core.notice(f"could not handle the input: {exc}", level="error")
+            finally:
+                self._busy -= 1
+                if self._busy == 0:
+                    self._idle.set()
+
+    async def _decide(self, text: str) -> Decision:
+        return self.core.decide(text)

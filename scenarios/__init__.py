@@ -1,0 +1,1 @@
+"""Scenario files (data): scripted sessions for `mentalist script`."""
