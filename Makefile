@@ -1,8 +1,8 @@
 # The two set-up commands of the README: `make run` and `make test`.
 # Both create and use the virtual environment in .venv.
 PYTHON ?= python3.11
-# The main job; the TUI once it lands.
-ARGS ?= goto bookstore wellness
+# The main job: the app (pass ARGS="--world small_house" and the like).
+ARGS ?=
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed

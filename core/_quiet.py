@@ -7,9 +7,17 @@ import os
 from collections.abc import Iterator
 
 
+# A full-screen app turns this off once it draws: redirecting fd 1 then would
+# swallow the app's own output (PyBullet prints only when it is imported).
+enabled = True
+
+
 @contextlib.contextmanager
 def quiet_fds() -> Iterator[None]:
     """Silence C-level writes to fds 1 and 2 (PyBullet prints from C)."""
+    if not enabled:
+        yield
+        return
     saved = []
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)

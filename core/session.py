@@ -396,6 +396,23 @@ class SessionCore:
             self._emit(SessionEvent("frame", self.time, {"frame": new.value, "cause": cause}))
         return new
 
+    def attach_recorder(self, recorder: RecorderLike) -> None:
+        """Start recording now (the map and the current frame are written first)."""
+        self.detach_recorder()
+        self.recorder = recorder
+        self._recorder_error_reported = False
+        self._last_plan_id = None
+        cm = self.robot.costmap
+        self._record(lambda r: r.occupancy_grid(self.time, cm.cost, cm.params.resolution, *cm.origin))
+        self._record_json("/frame", {"t": self.time, "frame": self.frame.value, "cause": "recording_started"})
+
+    def detach_recorder(self) -> None:
+        """Stop recording and finalize the file; the session goes on."""
+        if self.recorder is not None:
+            with contextlib.suppress(Exception):
+                self.recorder.close()
+        self.recorder = None
+
     def close(self) -> None:
         """Finalize the recording and the transcript; idempotent."""
         if self.closed:

@@ -144,15 +144,61 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from core.language.backends import BackendError
+
+    _world(args.world)
+    try:
+        from core.language.model import Frame
+
+        if args.frame not in ("draw",):
+            Frame.parse(args.frame)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    from pathlib import Path
+
+    from tui.app import AppConfig, run_app
+
+    config = AppConfig(
+        world=args.world,
+        frame=args.frame,
+        llm=args.llm,
+        seed=args.seed,
+        record=not args.no_record,
+        recordings_dir=Path(args.recordings),
+        speed=args.speed,
+        show_lidar=args.lidar,
+    )
+    try:
+        return run_app(config)
+    except BackendError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from core.bench import run_benchmarks
 
     return run_benchmarks(as_json=args.json, quick=args.quick)
 
 
+def _add_run_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--world", default="bookstore")
+    p.add_argument("--frame", default="intentional", help="intentional | teleological | mechanistic | draw")
+    p.add_argument("--llm", default="auto", help="language backend: auto (default) | rules | ...")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-record", action="store_true", help="do not record the session")
+    p.add_argument("--recordings", default="recordings", help="folder for recordings (default: recordings/)")
+    p.add_argument("--speed", type=float, default=1.0, help="sim speed relative to real time")
+    p.add_argument("--lidar", action="store_true", help="draw the lidar returns on the plan view")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mentalist", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command")
+
+    p = sub.add_parser("run", help="open the app (the default when no command is given)")
+    _add_run_arguments(p)
+    p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("worlds", help="list the worlds and their waypoints")
     p.add_argument("--json", action="store_true")
@@ -191,10 +237,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or (argv[0].startswith("--") and argv[0] not in ("--help", "-h")):
+        argv = ["run", *argv]  # no command: open the app
     args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 0
     try:
         return args.func(args)
     except UsageError as exc:

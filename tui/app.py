@@ -1,0 +1,316 @@
+"""The Textual app: chat with the robot, watch the plan view, see its BDI state, switch frames live.
+
+The app owns no robot logic: it runs a :class:`core.session.Session` as
+asyncio tasks in its own event loop, subscribes to the core's events and
+renders them. High-rate state (every 20 Hz tick) is kept as "latest only" and
+drawn by timers; discrete events (utterances, notices, frame changes) become
+Textual messages.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import ClassVar
+
+from textual import work
+from textual.app import App, ComposeResult
+from textual.binding import Binding
+from textual.command import Hit, Hits, Provider
+from textual.containers import Horizontal, Vertical
+from textual.message import Message
+from textual.widgets import Footer
+
+import core._quiet
+from core.language.backends import Backend, make_backend
+from core.language.model import Frame
+from core.session import Session, SessionEvent
+from core.world import load_world, world_names
+from tui.widgets.bdi_tables import BDITables
+from tui.widgets.camera_view import CameraView
+from tui.widgets.chat import ChatPane
+from tui.widgets.frame_switcher import FrameSwitcher
+from tui.widgets.plan_view import PlanState, PlanView
+from tui.widgets.status_bar import StatusBar
+
+RECORDINGS = Path("recordings")
+
+
+@dataclass
+class AppConfig:
+    world: str = "bookstore"
+    frame: str = "intentional"
+    llm: str = "auto"
+    seed: int = 0
+    record: bool = True
+    recordings_dir: Path = RECORDINGS
+    realtime: bool = True
+    speed: float = 1.0
+    show_lidar: bool = False
+
+
+def recording_path(directory: Path, world: str) -> Path:
+    return directory / f"session-{datetime.now():%Y%m%d-%H%M%S}-{world}.mcap"
+
+
+def build_session(config: AppConfig, backend: Backend | None = None) -> tuple[Session, Path | None]:
+    """The session the app runs (built before the screen is drawn, so nothing prints over it)."""
+    from core.script import build_core
+
+    backend = backend or make_backend(config.llm)
+    out = recording_path(config.recordings_dir, config.world) if config.record else None
+    core = build_core(config.world, seed=config.seed, frame=config.frame, backend=backend, out=out)
+    return Session(core, realtime=config.realtime, speed=config.speed), out
+
+
+class MentalistCommands(Provider):
+    """Command palette entries: change world, toggle recording, camera, lidar."""
+
+    async def search(self, query: str) -> Hits:
+        app = self.app
+        assert isinstance(app, MentalistApp)
+        matcher = self.matcher(query)
+        entries: list[tuple[str, Callable[[], object], str]] = [
+            (f"Change world: {name}", lambda n=name: app.change_world(n), f"Restart the session in {name}")
+            for name in world_names()
+        ]
+        entries += [
+            ("Toggle recording", app.action_toggle_recording, "Stop or start recording to recordings/"),
+            ("Show front camera", app.action_toggle_camera, "Show or hide the robot's camera view"),
+            ("Toggle lidar hits", app.action_toggle_lidar, "Draw the lidar returns on the plan view"),
+        ] + [(f"Frame: {f.value}", lambda f=f: app.switch_frame(f), "Switch the explanation frame") for f in Frame]
+        for label, callback, help_text in entries:
+            score = matcher.match(label)
+            if score > 0:
+                yield Hit(score, matcher.highlight(label), callback, help=help_text)
+
+
+class MentalistApp(App):
+    """mentalist: a terminal robot companion."""
+
+    CSS_PATH = "app.tcss"
+    TITLE = "mentalist"
+    COMMANDS = App.COMMANDS | {MentalistCommands}
+    BINDINGS: ClassVar = [
+        Binding("ctrl+t", "cycle_frame", "Next frame", priority=True),
+        Binding("ctrl+o", "toggle_camera", "Camera"),
+        Binding("ctrl+l", "toggle_lidar", "Lidar"),
+        Binding("ctrl+s", "stop_robot", "Stop robot"),
+        Binding("ctrl+q", "quit", "Quit", priority=True),
+        Binding("ctrl+c", "quit", "Quit", show=False, priority=True),
+    ]
+    PLAN_HZ = 15
+    TABLE_HZ = 4
+    CAMERA_HZ = 2
+
+    class SessionUpdate(Message):
+        """A discrete session event (utterance, user line, notice, frame change)."""
+
+        def __init__(self, event: SessionEvent) -> None:
+            self.event = event
+            """The core's event."""
+            super().__init__()
+
+    def __init__(
+        self, config: AppConfig | None = None, session: Session | None = None, recording: Path | None = None
+    ) -> None:
+        super().__init__()
+        self.config = config or AppConfig()
+        if session is None:
+            session, recording = build_session(self.config)
+        self.session = session
+        self.recording = recording
+        self.world = session.core.world
+        self._trail: list[tuple[float, float]] = []
+        self._last_trail_t = -1.0
+        self.started_at = time.monotonic()
+        self.first_paint: float | None = None
+        self.utterances: list[dict] = []
+
+    # ---- layout ---------------------------------------------------------
+    def compose(self) -> ComposeResult:
+        yield StatusBar(id="status")
+        with Horizontal(id="main"):
+            with Vertical(id="left"):
+                yield PlanView(self.world, show_lidar=self.config.show_lidar, id="plan")
+                yield CameraView(id="camera", classes="hidden")
+            with Vertical(id="right"):
+                yield FrameSwitcher(self.session.core.frame, id="frames")
+                yield ChatPane(id="chat")
+                yield BDITables(id="bdi")
+        yield Footer()
+
+    def on_mount(self) -> None:
+        core._quiet.enabled = False  # the screen is ours now
+        self._attach(self.session)
+        self.set_interval(1 / self.PLAN_HZ, self._refresh_plan)
+        self.set_interval(1 / self.TABLE_HZ, self._refresh_tables)
+        self.set_interval(1 / self.CAMERA_HZ, self._refresh_camera)
+        self.query_one(ChatPane).query_one("#chat-input").focus()
+        self.call_after_refresh(self._painted)
+
+    def _painted(self) -> None:
+        self.first_paint = time.monotonic() - self.started_at
+
+    def _attach(self, session: Session) -> None:
+        self.session = session
+        self.world = session.core.world
+        session.core.subscribe(self._on_core_event)
+        session.start()
+        backend = session.core.backend
+        self.sub_title = f"{self.world.display_name} - {backend}"
+        self.query_one(FrameSwitcher).show(session.core.frame)
+        chat = self.query_one(ChatPane)
+        places = ", ".join(w.name for w in self.world.waypoints[:6])
+        chat.add_notice(
+            f"{self.world.display_name}: try 'Go to the {self.world.waypoints[0].name}' or "
+            f"'What is your state?'. Places: {places}, ..."
+        )
+        for text in session.core.notices:
+            chat.add_notice(text)
+
+    def _on_core_event(self, event: SessionEvent) -> None:
+        # Called inside the session's tasks (same event loop): ticks are kept as
+        # "latest only" for the timers; everything else becomes a message.
+        if event.kind in ("tick", "transition"):
+            return
+        self.post_message(self.SessionUpdate(event))
+
+    def on_mentalist_app_session_update(self, message: SessionUpdate) -> None:
+        event = message.event
+        chat = self.query_one(ChatPane)
+        if event.kind == "utterance":
+            self.utterances.append(event.data)
+            chat.add_robot(event.data["frame"], event.data["text"], event.data.get("source", ""))
+        elif event.kind == "user":
+            chat.add_user(event.data["text"])
+        elif event.kind == "notice":
+            chat.add_notice(event.data["text"])
+            if event.data.get("level") == "error":
+                self.notify(event.data["text"], severity="error")
+        elif event.kind == "frame":
+            self.query_one(FrameSwitcher).show(Frame.parse(event.data["frame"]))
+            chat.add_notice(f"frame: {event.data['frame']} (applies from the next utterance)")
+        elif event.kind == "token":
+            chat.stream_token(event.data["frame"], event.data["token"])
+
+    # ---- input ----------------------------------------------------------
+    def on_chat_pane_submitted(self, message: ChatPane.Submitted) -> None:
+        self.session.submit(message.text)
+
+    def on_frame_switcher_chosen(self, message: FrameSwitcher.Chosen) -> None:
+        self.switch_frame(message.frame)
+
+    def switch_frame(self, frame: Frame) -> None:
+        self.session.core.set_frame(frame, cause="user")
+
+    def action_cycle_frame(self) -> None:
+        self.switch_frame(self.session.core.frame.next())
+
+    def action_stop_robot(self) -> None:
+        self.session.submit("stop")
+
+    def action_toggle_camera(self) -> None:
+        self.query_one(CameraView).toggle_class("hidden")
+
+    def action_toggle_lidar(self) -> None:
+        plan = self.query_one(PlanView)
+        plan.show_lidar = not plan.show_lidar
+
+    def action_toggle_recording(self) -> None:
+        core = self.session.core
+        if core.recorder is not None and not core.recorder.error:
+            core.detach_recorder()
+            self.notify(f"recording stopped: {self.recording}")
+            self.recording = None
+        else:
+            from core.recording import Recorder
+            from core.script import session_metadata
+
+            path = recording_path(self.config.recordings_dir, self.world.name)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            meta = session_metadata(self.world.name, core.seed, core.frame.value, make_backend("rules"))
+            meta["language_backend"] = core.backend
+            core.attach_recorder(Recorder(path, meta))
+            self.recording = path
+            self.notify(f"recording to {path}")
+
+    @work(exclusive=True, group="world")
+    async def change_world(self, name: str) -> None:
+        """Stop this session (finalizing its recording) and start a new one in ``name``."""
+        old = self.session
+        await old.stop()
+        self.config.world = name
+        self.config.frame = old.core.frame.value
+        session, self.recording = build_session(self.config)
+        self._trail = []
+        self.query_one(PlanView).set_world(session.core.world)
+        self._attach(session)
+
+    # ---- timers ---------------------------------------------------------
+    def _refresh_plan(self) -> None:
+        core = self.session.core
+        robot = core.robot
+        pose = robot.pose
+        if core.time - self._last_trail_t >= 0.25:
+            self._trail.append((pose.x, pose.y))
+            self._last_trail_t = core.time
+            self._trail = self._trail[-800:]
+        nav = robot.navigator
+        path = nav.plan.poses if nav.plan is not None and nav.active else []
+        hits = []
+        plan_view = self.query_one(PlanView)
+        if plan_view.show_lidar and robot.scan_points is not None:
+            c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+            hits = [(pose.x + c * px - s * py, pose.y + s * px + c * py) for px, py in robot.scan_points[::3]]
+        plan_view.update_state(
+            PlanState(
+                pose.x, pose.y, pose.yaw, list(path), list(self._trail), hits, nav.goal.label if nav.goal else None
+            )
+        )
+        snap = core.snapshot()
+        self.query_one(StatusBar).show(
+            world=self.world.name,
+            t=core.time,
+            rtf=self.session.real_time_factor,
+            nav=snap.nav.status,
+            distance=snap.nav.distance_remaining,
+            eta=snap.nav.eta,
+            backend=core.backend,
+            recording=self.recording.name if self.recording and core.recorder and not core.recorder.error else None,
+        )
+
+    def _refresh_tables(self) -> None:
+        agent = self.session.core.agent
+        self.query_one(BDITables).show(agent.beliefs.all(), tuple(agent.desires), agent.intention)
+
+    def _refresh_camera(self) -> None:
+        camera = self.query_one(CameraView)
+        if not camera.has_class("hidden"):
+            camera.show(self.session.core.robot.sim.camera_image(96, 72))
+
+    async def action_quit(self) -> None:
+        await self.session.stop()
+        self.exit()
+
+    async def on_unmount(self) -> None:
+        # Also on ctrl+c and errors: the recording is finalized whatever ends the app.
+        await self.session.stop()
+
+
+def run_app(config: AppConfig) -> int:
+    """Open the app; returns the exit status."""
+    load_world(config.world)  # a bad world name fails here, before the screen is taken
+    session, recording = build_session(config)
+    app = MentalistApp(config, session, recording)
+    try:
+        app.run()
+    finally:
+        session.core.close()
+    if recording:
+        print(f"recording: {recording}")
+    return 0

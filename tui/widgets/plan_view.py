@@ -1,0 +1,151 @@
+"""The plan view: the world from above in Unicode characters, redrawn as the robot drives."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from rich.text import Text
+from textual.widget import Widget
+
+from core.world import World
+
+ARROWS = "→↗↑↖←↙↓↘"  # heading in 45° sectors, counter-clockwise from east
+KIND_CHARS = {"wall": "█", "bookshelf": "▓", "column": "█"}
+KIND_STYLES = {
+    "wall": "grey70",
+    "bookshelf": "dark_orange3",
+    "desk": "wheat4",
+    "table": "wheat4",
+    "chairs": "grey42",
+    "chair": "grey42",
+    "bed": "plum4",
+    "sofa": "steel_blue",
+    "tv": "grey35",
+    "fridge": "grey85",
+    "counter": "grey62",
+}
+
+
+@dataclass
+class PlanState:
+    """What the plan view draws over the static map (the latest state only)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    yaw: float = 0.0
+    path: list[tuple[float, float]] = field(default_factory=list)
+    trail: list[tuple[float, float]] = field(default_factory=list)
+    hits: list[tuple[float, float]] = field(default_factory=list)
+    target: str | None = None
+
+
+class PlanView(Widget):
+    """An ASCII (Unicode) map scaled to the pane: furniture, waypoints, robot, path, trail, lidar."""
+
+    DEFAULT_CSS = """
+    PlanView { height: 1fr; min-height: 10; }
+    """
+
+    def __init__(self, world: World, *, show_lidar: bool = False, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.world = world
+        self.state = PlanState(world.spawn.x, world.spawn.y, world.spawn.yaw)
+        self.show_lidar = show_lidar
+        self._base: list[list[tuple[str, str]]] | None = None
+        self._base_size = (0, 0)
+        self.redraws = 0
+
+    def set_world(self, world: World) -> None:
+        self.world = world
+        self._base = None
+        self.state = PlanState(world.spawn.x, world.spawn.y, world.spawn.yaw)
+        self.refresh()
+
+    def update_state(self, state: PlanState) -> None:
+        """Show this state at the next repaint (older states are simply replaced)."""
+        self.state = state
+        self.refresh()
+
+    # ---- geometry --------------------------------------------------------
+    def _scale(self, width: int, height: int) -> tuple[float, float, float, float]:
+        """Metres per column and per row (a cell is about twice as tall as wide), and the offsets."""
+        w = self.world
+        per_col = max(w.width / max(width, 1), 2 * w.height / max(height, 1))
+        per_row = 2 * per_col
+        used_w, used_h = w.width / per_col, w.height / per_row
+        return per_col, per_row, (width - used_w) / 2, (height - used_h) / 2
+
+    def to_cell(self, x: float, y: float, width: int, height: int) -> tuple[int, int]:
+        per_col, per_row, off_c, off_r = self._scale(width, height)
+        col = int(off_c + (x - self.world.x_min) / per_col)
+        row = int(off_r + (self.world.y_max - y) / per_row)
+        return row, col
+
+    def _build_base(self, width: int, height: int) -> list[list[tuple[str, str]]]:
+        grid = [[(" ", "") for _ in range(width)] for _ in range(height)]
+        per_col, per_row, off_c, off_r = self._scale(width, height)
+        w = self.world
+        for r in range(height):
+            y = w.y_max - (r - off_r + 0.5) * per_row
+            for c in range(width):
+                x = w.x_min + (c - off_c + 0.5) * per_col
+                if not (w.x_min - 0.2 <= x <= w.x_max + 0.2 and w.y_min - 0.2 <= y <= w.y_max + 0.2):
+                    continue
+                for box in w.boxes:
+                    if box.contains(x, y, margin=min(per_col, per_row) / 2.5):
+                        grid[r][c] = (KIND_CHARS.get(box.kind, "▒"), KIND_STYLES.get(box.kind, "grey50"))
+                        break
+                else:
+                    if w.x_min <= x <= w.x_max and w.y_min <= y <= w.y_max:
+                        grid[r][c] = ("·", "grey23")
+        for wp in w.waypoints:
+            r, c = self.to_cell(wp.pose.x, wp.pose.y, width, height)
+            if 0 <= r < height and 0 <= c < width:
+                grid[r][c] = ("◆", "bold cyan")
+                label = wp.id
+                start = c + 1 if c + 1 + len(label) < width else max(0, c - len(label))
+                for i, ch in enumerate(label):
+                    cc = start + i
+                    if 0 <= cc < width and grid[r][cc][0] in (" ", "·"):
+                        grid[r][cc] = (ch, "cyan")
+        return grid
+
+    def render(self) -> Text:
+        width, height = self.size.width, self.size.height
+        if width <= 0 or height <= 0:
+            return Text("")
+        if self._base is None or self._base_size != (width, height):
+            self._base = self._build_base(width, height)
+            self._base_size = (width, height)
+        grid = [row[:] for row in self._base]
+        s = self.state
+
+        def put(x: float, y: float, ch: str, style: str, over_furniture: bool = False) -> None:
+            r, c = self.to_cell(x, y, width, height)
+            if 0 <= r < height and 0 <= c < width and (over_furniture or grid[r][c][0] in (" ", "·", "•", "∙")):
+                grid[r][c] = (ch, style)
+
+        for x, y in s.trail[-400:]:
+            put(x, y, "∙", "grey50")
+        for x, y in s.path[::2]:
+            put(x, y, "•", "green")
+        if self.show_lidar:
+            for x, y in s.hits:
+                put(x, y, "+", "red", over_furniture=True)
+        sector = int(((s.yaw % (2 * math.pi)) + math.pi / 8) // (math.pi / 4)) % 8
+        put(s.x, s.y, ARROWS[sector], "bold yellow on grey15", over_furniture=True)
+        text = Text(no_wrap=True, overflow="crop")
+        for r, row in enumerate(grid):
+            # Append runs of one style at a time: far fewer spans than one per cell.
+            run, run_style = [], row[0][1]
+            for ch, style in row:
+                if style != run_style:
+                    text.append("".join(run), run_style or None)
+                    run, run_style = [], style
+                run.append(ch)
+            text.append("".join(run), run_style or None)
+            if r < height - 1:
+                text.append("\n")
+        self.redraws += 1
+        return text
