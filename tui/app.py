@@ -51,6 +51,7 @@ class AppConfig:
     realtime: bool = True
     speed: float = 1.0
     show_lidar: bool = False
+    paused: bool = False  # start with the sim held (snapshot tests)
 
 
 def recording_path(directory: Path, world: str) -> Path:
@@ -64,7 +65,9 @@ def build_session(config: AppConfig, backend: Backend | None = None) -> tuple[Se
     backend = backend or make_backend(config.llm)
     out = recording_path(config.recordings_dir, config.world) if config.record else None
     core = build_core(config.world, seed=config.seed, frame=config.frame, backend=backend, out=out)
-    return Session(core, realtime=config.realtime, speed=config.speed), out
+    session = Session(core, realtime=config.realtime, speed=config.speed)
+    session.paused = config.paused
+    return session, out
 
 
 class MentalistCommands(Provider):

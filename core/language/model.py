@@ -200,6 +200,8 @@ class Utterance:
     situation: str
     source: str = "rules"  # rules | llm | fallback
     snapshot: Snapshot | None = None
+    # Generations the guard refused before this one: (text, reason) pairs, kept in the recording.
+    rejected: tuple[tuple[str, str], ...] = ()
 
 
 def finite(x: float, default: float = 0.0) -> float:
