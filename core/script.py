@@ -91,7 +91,8 @@ def build_core(
         frame=frame,
         recorder=recorder,
         transcript=transcript,
-        backend=backend.name,
+        backend=backend.describe(),
+        language=backend,
     )
 
 

@@ -91,6 +91,16 @@ class SessionEvent:
     utterance: Utterance | None = None
 
 
+@dataclass(frozen=True)
+class NarrationRequest:
+    """What to narrate: the situation, and the frame and snapshot as they were when it arose."""
+
+    situation: str
+    frame: Frame
+    snapshot: Snapshot
+    decision: Decision | None = None
+
+
 class FramePolicy:
     """How the frame is chosen: fixed (switchable any time), drawn from a seed, or scheduled by a scenario."""
 
@@ -119,12 +129,17 @@ class SessionCore:
         transcript: str | Path | None = None,
         backend: str = "rules",
         robot: Robot | None = None,
+        language: Any = None,
     ) -> None:
         self.world = world
         self.seed = seed
         self.interpreter = interpreter
         self.narrator = narrator
         self.backend = backend
+        # The language backend object (core.language.backends.Backend), when there is one.
+        self.language = language
+        self.backend_blocking = bool(getattr(language, "blocking", False))
+        self.backend_cancel = getattr(language, "cancel", None)
         self.policy = FramePolicy(frame, seed)
         self.robot = robot or Robot(world, RobotConfig(seed=seed))
         self.agent = Agent(world, self.policy.initial)
@@ -137,6 +152,7 @@ class SessionCore:
         self.transcript: list[dict[str, Any]] = []
         self.notices: list[str] = []
         self._listeners: list[Callable[[SessionEvent], None]] = []
+        self.narration_handler: Callable[[NarrationRequest], None] | None = None
         self._nav_events: list[NavEvent] = []
         self._recovery = ""
         self._last_plan_id: int | None = None
@@ -357,14 +373,47 @@ class SessionCore:
         self.user_input(text, decision)
         return decision
 
-    def speak(self, situation: str, decision: Decision | None = None) -> Utterance:
-        """Narrate the current state for ``situation`` in the active frame, log and publish it."""
-        snap = self.snapshot()
-        utt = self.narrator.narrate(situation, self.frame, snap, decision, self.narration_rng)
-        self.publish_utterance(utt, snap)
+    def speak(self, situation: str, decision: Decision | None = None) -> Utterance | None:
+        """Narrate the current state for ``situation`` in the active frame, log and publish it.
+
+        With a narration handler installed (a session with a slow model), the
+        request — frame and snapshot frozen now — is handed over instead, and
+        the utterance is published when the model is done.
+        """
+        request = NarrationRequest(situation, self.frame, self.snapshot(), decision)
+        if self.narration_handler is not None:
+            self.narration_handler(request)
+            return None
+        utt = self.narrate(request)
+        self.publish_utterance(utt, request.snapshot)
         return utt
 
+    def narrate(self, request: NarrationRequest, on_token: Callable[[str], None] | None = None) -> Utterance:
+        """Run the narrator on a frozen request (may be called from a worker thread)."""
+        kwargs = {"on_token": on_token} if on_token is not None else {}
+        return self.narrator.narrate(
+            request.situation, request.frame, request.snapshot, request.decision, self.narration_rng, **kwargs
+        )
+
+    def fallback_narrate(self, request: NarrationRequest) -> Utterance:
+        """The rules narrator's line for a request whose model narration failed."""
+        from dataclasses import replace
+
+        from core.language.narrator import RulesNarrator
+
+        utt = RulesNarrator().narrate(
+            request.situation, request.frame, request.snapshot, request.decision, self.narration_rng
+        )
+        return replace(utt, source="fallback")
+
+    def pop_backend_notices(self) -> list[str]:
+        pop = getattr(self.language, "pop_notices", None)
+        return list(pop()) if pop else []
+
     def publish_utterance(self, utt: Utterance, snap: Snapshot, extra: dict[str, Any] | None = None) -> None:
+        """Log a robot line to the transcript and the recording, and show it."""
+        if utt.rejected:
+            extra = {**(extra or {}), "rejected": [{"text": t, "reason": r} for t, r in utt.rejected]}
         line = {
             "t": snap.t,
             "role": "robot",
@@ -423,6 +472,10 @@ class SessionCore:
                 self.recorder.close()
         if self._transcript:
             self._transcript.close()
+        close_language = getattr(self.language, "close", None)
+        if close_language is not None:
+            with contextlib.suppress(Exception):
+                close_language()
         self.robot.close()
 
 
@@ -456,6 +509,10 @@ class Session:
         self.realtime = realtime
         self.speed = speed
         self._inputs: asyncio.Queue[str] = asyncio.Queue()
+        self._narrations: asyncio.Queue[NarrationRequest] = asyncio.Queue()
+        self.blocking = bool(getattr(core, "backend_blocking", False))
+        self.decision_timeout = 10.0
+        self.narration_timeout = 20.0
         self._busy = 0
         self._idle = asyncio.Event()
         self._idle.set()
@@ -478,6 +535,10 @@ class Session:
             asyncio.create_task(self._sim_loop(), name="sim"),
             asyncio.create_task(self._input_loop(), name="commands"),
         ]
+        if self.blocking:
+            # A model narrates off the event loop; the sim loop never waits for it in real time.
+            self.core.narration_handler = self._enqueue_narration
+            self._tasks.append(asyncio.create_task(self._narration_loop(), name="narration"))
 
     async def stop(self) -> None:
         for task in self._tasks:
@@ -552,6 +613,8 @@ class Session:
             try:
                 decision = await self._decide(text)
                 self.core.user_input(text, decision)
+                for notice in self.core.pop_backend_notices():
+                    self.core.notice(notice)
             except Exception as exc:
                 self.core.notice(f"could not handle the input: {exc}", level="error")
             finally:
@@ -560,4 +623,46 @@ class Session:
                     self._idle.set()
 
     async def _decide(self, text: str) -> Decision:
-        return self.core.decide(text)
+        core = self.core
+        if not self.blocking:
+            return core.decide(text)
+        # A new command cancels the narration in progress: the user has moved on.
+        cancel = getattr(core, "backend_cancel", None)
+        if cancel is not None:
+            cancel()
+        snap = core.snapshot()  # taken here: PyBullet is only touched from the loop's thread
+        return await asyncio.wait_for(
+            asyncio.to_thread(core.interpreter.interpret, text, core.world, snap, core.decision_rng),
+            self.decision_timeout,
+        )
+
+    def _enqueue_narration(self, request: NarrationRequest) -> None:
+        self._busy += 1
+        self._idle.clear()
+        self._narrations.put_nowait(request)
+
+    async def _narration_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        core = self.core
+        while True:
+            request = await self._narrations.get()
+            frame, t = request.frame.value, request.snapshot.t
+
+            def on_token(token: str, frame: str = frame, t: float = t) -> None:
+                loop.call_soon_threadsafe(core._emit, SessionEvent("token", t, {"frame": frame, "token": token}))
+
+            try:
+                utt = await asyncio.wait_for(asyncio.to_thread(core.narrate, request, on_token), self.narration_timeout)
+            except Exception as exc:
+                core.notice(f"narration failed ({exc or type(exc).__name__}); using the rules narrator")
+                utt = None
+            try:
+                if utt is None:
+                    utt = core.fallback_narrate(request)
+                core.publish_utterance(utt, request.snapshot)
+                for text in core.pop_backend_notices():
+                    core.notice(text)
+            finally:
+                self._busy -= 1
+                if self._busy == 0:
+                    self._idle.set()
