@@ -18,7 +18,7 @@ import math
 import random
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -29,6 +29,7 @@ from core.robot import CONTROL_DT, Robot, RobotConfig
 from core.sim import SCAN_EVERY
 from core.world import World
 
+KEYFRAME_EVERY = 240  # physics ticks: a /bdi/state keyframe each second of sim time
 CONFIDENCE_RADIUS = 0.1  # m: confidence = P(the true position is within this of the belief)
 
 
@@ -156,6 +157,7 @@ class SessionCore:
         self._nav_events: list[NavEvent] = []
         self._recovery = ""
         self._last_plan_id: int | None = None
+        self._last_plan_t: float | None = None
         self._recorder_error_reported = False
         self.robot.navigator.subscribe(self._nav_events.append)
         self.closed = False
@@ -264,8 +266,8 @@ class SessionCore:
         robot.step()
         events = [self._bdi_event(e) for e in self._nav_events]
         self._nav_events.clear()
-        self._record_tick()
         snap = self.snapshot()
+        self._record_tick(snap)
         self.agent.perceive(self._percept(snap))
         if events:
             self._deliberate(events)
@@ -293,7 +295,7 @@ class SessionCore:
             payload["preempted"] = True
         return Event(e.t, kind, payload)
 
-    def _record_tick(self) -> None:
+    def _record_tick(self, snap: Snapshot) -> None:
         if self.recorder is None or self.recorder.error:
             return
         robot, t = self.robot, self.time
@@ -316,10 +318,28 @@ class SessionCore:
                 r.scan(t, robot.scan.ranges)
             if plan is not None and goal is not None and goal.goal_id != self._last_plan_id:
                 r.plan(t, plan.poses)
+                self._last_plan_t = t
+            if robot.sim.tick % KEYFRAME_EVERY == 0:
+                r.json(t, "/bdi/state", _jsonable(self.keyframe(snap)))
 
         self._record(write)
         if plan is not None and goal is not None:
             self._last_plan_id = goal.goal_id
+
+    def keyframe(self, snap: Snapshot) -> dict[str, Any]:
+        """The whole visible state at one moment, so a replay can seek with a short read."""
+        agent = self.agent
+        return {
+            "t": snap.t,
+            "frame": self.frame.value,
+            "snapshot": snap.to_dict(),
+            "beliefs": [asdict(b) for b in agent.beliefs.all()],
+            "desires": [asdict(d) for d in agent.desires],
+            "intention": asdict(agent.intention) if agent.intention else None,
+            "chat_count": len(self.transcript),
+            "plan_t": self._last_plan_t,
+            "active": self.robot.navigator.active,
+        }
 
     def _deliberate(self, events: list[Event]) -> None:
         now = self.time

@@ -220,6 +220,7 @@ def test_recording_has_every_topic_and_the_metadata(tmp_path):
         "/plan": "nav_msgs/msg/Path",
         "/chat": "std_msgs/msg/String",
         "/bdi/transition": "std_msgs/msg/String",
+        "/bdi/state": "std_msgs/msg/String",
         "/events": "std_msgs/msg/String",
         "/frame": "std_msgs/msg/String",
     }
