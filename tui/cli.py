@@ -175,6 +175,21 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from core.recording import RecordingError
+
+    try:
+        from tui.replay_app import ReplayApp
+
+        app = ReplayApp(args.recording, autoplay=not args.paused)
+    except RecordingError as exc:
+        raise UsageError(str(exc)) from None
+    app.run()
+    if app.renarrated:
+        print(f"re-narrated recording: {app.renarrated}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from core.bench import run_benchmarks
 
@@ -227,6 +242,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recording")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_inspect)
+
+    p = sub.add_parser("replay", help="open a recording in the app: play, seek, re-narrate")
+    p.add_argument("recording")
+    p.add_argument("--paused", action="store_true", help="start paused")
+    p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("bench", help="run the benchmarks and print each figure beside its target")
     p.add_argument("--json", action="store_true")

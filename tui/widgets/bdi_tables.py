@@ -65,6 +65,14 @@ class BDITables(Vertical):
             table.clear()
             table.add_rows(rows)
 
+    def show_recorded(self, beliefs: list[dict], desires: list[dict], intention: dict | None) -> None:
+        """The same tables from a recording's dictionaries."""
+        self.show(
+            tuple(Belief(**b) for b in beliefs),
+            tuple(Desire(**d) for d in desires),
+            Intention(**intention) if intention else None,
+        )
+
     def table_rows(self, table_id: str) -> list[tuple[str, ...]]:
         table = self.query_one(f"#{table_id}", DataTable)
         return [tuple(str(c) for c in table.get_row_at(i)) for i in range(table.row_count)]

@@ -121,5 +121,18 @@ class ChatPane(Vertical):
         self._streaming.update(self._robot_text(frame, self._stream_text + "▌", ""))
         self.query_one("#chat-log", VerticalScroll).scroll_end(animate=False)
 
+    def clear(self) -> None:
+        for line in self.lines:
+            line.remove()
+        self.lines = []
+        self._streaming = None
+
+    def show_line(self, line: dict) -> None:
+        """A transcript line (user or robot) as recorded."""
+        if line.get("role") == "user":
+            self.add_user(str(line.get("text", "")))
+        else:
+            self.add_robot(str(line.get("frame", "")), str(line.get("text", "")), str(line.get("source", "")))
+
     def add_notice(self, text: str) -> None:
         self._append(ChatLine(Text(f"! {text}"), classes="notice"))
