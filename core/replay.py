@@ -16,7 +16,7 @@ from typing import Any
 
 from core.recording import ReadReport, RecordingError, inspect, read_messages
 
-WINDOW = 1.05  # s: a keyframe is written every second of sim time
+WINDOW = 0.3  # s: a keyframe is written every 0.25 s of sim time
 POSE_TOPICS = {"/ground_truth", "/odom", "/tf", "/cmd_vel", "/scan", "/bdi/state", "/bdi/transition", "/frame"}
 
 
@@ -110,7 +110,7 @@ class Replay:
         return self._plans[plan_t]
 
     def state_at(self, t: float) -> ReplayState:
-        """The state at time ``t`` (clamped to the recording): one indexed read of about a second."""
+        """The state at time ``t`` (clamped to the recording): one indexed read of about 0.3 s."""
         t = min(max(t, self.start), self.end)
         state = ReplayState(t)
         applier = _Applier(self, state)
