@@ -267,10 +267,11 @@ class SessionCore:
         events = [self._bdi_event(e) for e in self._nav_events]
         self._nav_events.clear()
         snap = self.snapshot()
-        self._record_tick(snap)
         self.agent.perceive(self._percept(snap))
         if events:
             self._deliberate(events)
+        # Recorded after deliberation, so the keyframe holds this cycle's B, D and I.
+        self._record_tick(snap)
         self._emit(SessionEvent("tick", self.time, {"snapshot": snap}))
 
     def _bdi_event(self, e: NavEvent) -> Event:
