@@ -27,7 +27,7 @@ class LocalizerParams:
     max_points: int = 180  # every other ray is plenty for a fix
     max_correction: float = 0.3  # m; a larger jump is rejected as a bad fit
     good_fit_rms: float = 0.05
-    fix_sigma: float = 0.03  # position sigma after a good fix
+    min_fix_sigma: float = 0.03  # position sigma after a perfect fit (map and scan resolution)
 
 
 def compose(a: Pose2D, b: Pose2D) -> Pose2D:
@@ -112,6 +112,7 @@ class Localizer:
         self.params = self.matcher.params
         self.map_to_odom = Pose2D(0.0, 0.0, 0.0)
         self.sigma = 0.0  # position 1-sigma of the belief (m)
+        self._last_fix_sigma = 0.0
         self._odom_sigma_at_fix = 0.0
         self.fixes = 0
         self.rejected = 0
@@ -127,7 +128,7 @@ class Localizer:
         return self.sigma
 
     def _fix_sigma(self) -> float:
-        return self.params.fix_sigma if self.fixes else 0.0
+        return self._last_fix_sigma if self.fixes else 0.0
 
     def correct(self, odom: Pose2D, odom_sigma: float, points: np.ndarray) -> bool:
         """Align the scan; on a good fit update map -> odom. Returns whether it did."""
@@ -144,5 +145,7 @@ class Localizer:
         self.map_to_odom = compose(fixed, inverse(odom))
         self.fixes += 1
         self._odom_sigma_at_fix = odom_sigma
-        self.sigma = self.params.fix_sigma
+        # The fit's residual says how well the scan pins the pose down.
+        self._last_fix_sigma = max(self.params.min_fix_sigma, rms)
+        self.sigma = self._last_fix_sigma
         return True

@@ -30,7 +30,7 @@ from core.sim import SCAN_EVERY
 from core.world import World
 
 KEYFRAME_EVERY = 60  # physics ticks: a /bdi/state keyframe at 4 Hz, as often as the app redraws its tables
-CONFIDENCE_RADIUS = 0.1  # m: confidence = P(the true position is within this of the belief)
+CONFIDENCE_RADIUS = 0.05  # m: confidence = P(the true position is within this of the belief)
 
 
 class Interpreter(Protocol):
