@@ -14,9 +14,9 @@ class FrameSwitcher(Horizontal):
     """Three buttons; the active frame is highlighted. ctrl+t cycles (bound by the app)."""
 
     DEFAULT_CSS = """
-    FrameSwitcher { height: 3; }
-    FrameSwitcher > Label { padding: 1 1; }
-    FrameSwitcher > Button { min-width: 16; margin: 0 1 0 0; }
+    FrameSwitcher { height: 1; }
+    FrameSwitcher > Label { padding: 0 1; }
+    FrameSwitcher > Button { min-width: 14; margin: 0 1 0 0; }
     """
 
     class Chosen(Message):

@@ -71,7 +71,7 @@ class PlanView(Widget):
     def _scale(self, width: int, height: int) -> tuple[float, float, float, float]:
         """Metres per column and per row (a cell is about twice as tall as wide), and the offsets."""
         w = self.world
-        per_col = max(w.width / max(width, 1), 2 * w.height / max(height, 1))
+        per_col = max(w.width / max(width, 1), w.height / (2 * max(height, 1)))
         per_row = 2 * per_col
         used_w, used_h = w.width / per_col, w.height / per_row
         return per_col, per_row, (width - used_w) / 2, (height - used_h) / 2
