@@ -107,8 +107,10 @@ class FramePolicy:
 
     def __init__(self, frame: Frame | str = Frame.INTENTIONAL, seed: int = 0) -> None:
         if isinstance(frame, str) and frame.strip().lower() in ("draw", "random", "counterbalance"):
-            # Counterbalancing: each session's frame drawn from its seed alone.
-            self.initial = random.Random(f"frame-{seed}").choice(list(Frame))
+            # Counterbalancing: seeds 3k, 3k+1, 3k+2 get the three frames in an order
+            # drawn from k, so any run of consecutive seeds is balanced within one.
+            order = random.Random(f"frames-block-{seed // 3}").sample(list(Frame), 3)
+            self.initial = order[seed % 3]
             self.mode = "drawn"
         else:
             self.initial = Frame.parse(frame) if isinstance(frame, str) else frame

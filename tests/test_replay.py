@@ -27,6 +27,8 @@ def _record(path, world="small_house", say="Go to the kitchen table", ticks=300)
                 "frame": core.frame.value,
                 "chat": len(core.transcript),
             }
+    for _ in range(5):
+        core.tick()
     core.set_frame("teleological")
     core.say("What is your position?")
     for _ in range(30):

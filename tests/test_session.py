@@ -14,7 +14,7 @@ from core.language.model import Frame, Snapshot
 from core.recording import inspect, read_messages
 from core.scenario import ScenarioError, load_scenario, parse_scenario
 from core.script import build_core, run_script
-from core.session import SessionCore
+from core.session import FramePolicy, SessionCore
 
 
 def _core(world_name="bookstore", frame="intentional", seed=0, **kw) -> SessionCore:
@@ -76,6 +76,8 @@ def test_stop_cancels_the_current_goal():
         core.tick()
     assert core.say("Stop!").action == "stop"
     assert core.robot.navigator.goal.status.name == "CANCELED"
+    assert core.agent.intention.action == "stop"
+    core.tick()  # the navigator's CANCELED reaches the agent as an event
     assert core.agent.intention.status == "canceled"
     core.close()
 
@@ -118,8 +120,10 @@ def test_frame_switch_is_an_event_and_applies_to_the_next_utterance():
 
 
 def test_frame_drawn_from_the_seed_counterbalances():
-    frames = {_core(frame="draw", seed=s).policy.initial for s in range(12)}
-    assert frames == set(Frame)
+    drawn = [FramePolicy("draw", seed=s).initial for s in range(12)]
+    for block in range(4):
+        assert set(drawn[3 * block : 3 * block + 3]) == set(Frame)
+    assert drawn[:3] != drawn[3:6] or drawn[3:6] != drawn[6:9]  # the order varies between blocks
     assert _core(frame="draw", seed=5).policy.initial == _core(frame="draw", seed=5).policy.initial
 
 
