@@ -86,7 +86,8 @@ class Cues:
     need: tuple[tuple[str, ...], ...]
     stop_prefixes: tuple[tuple[str, ...], ...]
     stop_alone: frozenset[tuple[str, ...]]
-    random: tuple[tuple[str, ...], ...]
+    random: tuple[tuple[str, ...], ...]  # leave the choice to the robot, in any clause
+    random_places: tuple[tuple[str, ...], ...]  # "anywhere", "somewhere": only in a request
     greeting: tuple[tuple[str, ...], ...]
     thanks: tuple[tuple[str, ...], ...]
     injection: tuple[re.Pattern[str], ...]
@@ -136,6 +137,7 @@ def cues() -> Cues:
         stop_prefixes=seqs(intent["stop_prefixes"]),
         stop_alone=frozenset(seqs(intent["stop_alone"])),
         random=seqs(intent["random"]),
+        random_places=seqs(intent["random_places"]),
         greeting=seqs(intent["greeting"]),
         thanks=seqs(intent["thanks"]),
         injection=tuple(re.compile(p) for p in data["injection"]["patterns"]),
@@ -609,10 +611,13 @@ def _destination(c: Clause, idx: _WorldIndex, cs: Cues) -> _Destination:
 
 
 def _head_ok(p: _Place, d: _Destination) -> bool:
-    """An explicit destination must be this place: its head word matches, or most of its words do."""
+    """An explicit destination must be this place: it contains one of its names, or its head word
+    matches, or most of its words do ("the Italian restaurant" is not the cookbook shelf)."""
     if not d.explicit:
         return True
-    if d.head and (p.matches(d.head) or any(d.head in ph for ph in p.phrases)):
+    if any(find(d.stems, ph) >= 0 for ph in p.phrases):
+        return True  # the destination contains one of the place's names ("have lunch at the table")
+    if d.head and p.matches(d.head):
         return True
     hits = sum(1 for s in d.content if p.matches(s))
     return hits > len(d.content) / 2
@@ -706,7 +711,7 @@ class RulesInterpreter:
     ) -> Decision:
         """A request clause: a known place, a random one, or an unknown place (no motion)."""
         dest = _destination(request, idx, cs)
-        wants_random = _has(dest.stems, cs.random) or _random_cue([request], cs)
+        wants_random = _random_cue([request], cs, places=True)
         scored = _score_places(clauses, idx, cs)
         if dest.explicit:
             for r in scored:
@@ -750,8 +755,9 @@ def _go(r: _Scored, why: str) -> Decision:
     return Decision("move", target=r.place.waypoint.id, reason=f"{why} (score {r.score:.2f})")
 
 
-def _random_cue(clauses: Sequence[Clause], cs: Cues) -> bool:
-    return any(_has(c.stems, cs.random) for c in clauses)
+def _random_cue(clauses: Sequence[Clause], cs: Cues, places: bool = False) -> bool:
+    """Whether the choice is left to the robot; ``places`` also counts "anywhere", "somewhere"."""
+    return any(_has(c.stems, cs.random) or (places and _has(c.stems, cs.random_places)) for c in clauses)
 
 
 def _random_move(world: World, snapshot: Snapshot | None, rng: random.Random | None, why: str) -> Decision:
