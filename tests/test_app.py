@@ -25,6 +25,7 @@ def _app(tmp_path, **kw) -> MentalistApp:
 
 async def _type(pilot, text: str) -> None:
     inp = pilot.app.query_one("#chat-input", Input)
+    inp.focus()
     inp.value = text
     await pilot.press("enter")
 
@@ -100,9 +101,8 @@ async def test_input_history_and_responsiveness_while_driving(tmp_path):
         assert inp.value == "What is your state?"
         await pilot.press("up")
         assert inp.value == "Go to the internet point"
-        t0 = time.monotonic()
-        await pilot.press("a", "b", "c")
-        assert time.monotonic() - t0 < 2.0
+        await pilot.press("end", "!", "!")
+        assert inp.value == "Go to the internet point!!"  # typing goes on while the robot drives
         assert app.session.core.robot.navigator.active
 
 

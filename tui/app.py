@@ -9,6 +9,7 @@ Textual messages.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -22,6 +23,7 @@ from textual.app import App, ComposeResult
 from textual.binding import Binding
 from textual.command import Hit, Hits, Provider
 from textual.containers import Horizontal, Vertical
+from textual.css.query import NoMatches
 from textual.message import Message
 from textual.widgets import Footer
 
@@ -150,11 +152,22 @@ class MentalistApp(App):
     def on_mount(self) -> None:
         core._quiet.enabled = False  # the screen is ours now
         self._attach(self.session)
-        self.set_interval(1 / self.PLAN_HZ, self._refresh_plan)
-        self.set_interval(1 / self.TABLE_HZ, self._refresh_tables)
-        self.set_interval(1 / self.CAMERA_HZ, self._refresh_camera)
+        self._timers = [
+            self.set_interval(1 / self.PLAN_HZ, self._guarded(self._refresh_plan)),
+            self.set_interval(1 / self.TABLE_HZ, self._guarded(self._refresh_tables)),
+            self.set_interval(1 / self.CAMERA_HZ, self._guarded(self._refresh_camera)),
+        ]
         self.query_one(ChatPane).query_one("#chat-input").focus()
         self.call_after_refresh(self._painted)
+
+    def _guarded(self, refresh: Callable[[], None]) -> Callable[[], None]:
+        """A timer callback that stays quiet while the screen is being torn down."""
+
+        def run() -> None:
+            with contextlib.suppress(NoMatches):
+                refresh()
+
+        return run
 
     def _painted(self) -> None:
         self.first_paint = time.monotonic() - self.started_at
@@ -207,6 +220,7 @@ class MentalistApp(App):
 
     def on_frame_switcher_chosen(self, message: FrameSwitcher.Chosen) -> None:
         self.switch_frame(message.frame)
+        self.query_one("#chat-input").focus()  # keep typing where you were
 
     def switch_frame(self, frame: Frame) -> None:
         self.session.core.set_frame(frame, cause="user")
@@ -297,6 +311,8 @@ class MentalistApp(App):
             camera.show(self.session.core.robot.sim.camera_image(96, 72))
 
     async def action_quit(self) -> None:
+        for timer in self._timers:
+            timer.stop()
         await self.session.stop()
         self.exit()
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import bisect
+import contextlib
 import time
 from pathlib import Path
 from typing import ClassVar
@@ -11,6 +12,7 @@ from textual import work
 from textual.app import App, ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
+from textual.css.query import NoMatches
 from textual.widgets import Footer
 
 from core.language.model import Frame
@@ -89,10 +91,14 @@ class ReplayApp(App):
         self.query_one(Timeline).set_marks(marks)
         if not self.replay.complete:
             self.notify(f"this recording was cut short: {self.replay.problem}", severity="warning", timeout=8)
-        self.set_interval(1 / self.REFRESH_HZ, self._tick)
+        self.set_interval(1 / self.REFRESH_HZ, self._safe_tick)
         self._show()
 
     # ---- time -------------------------------------------------------------
+    def _safe_tick(self) -> None:
+        with contextlib.suppress(NoMatches):  # the screen is being torn down
+            self._tick()
+
     def _tick(self) -> None:
         now = time.monotonic()
         dt, self._last_wall = now - self._last_wall, now
