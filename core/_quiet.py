@@ -6,7 +6,6 @@ import contextlib
 import os
 from collections.abc import Iterator
 
-
 # A full-screen app turns this off once it draws: redirecting fd 1 then would
 # swallow the app's own output (PyBullet prints only when it is imported).
 enabled = True
