@@ -110,10 +110,18 @@ def machine() -> str:
     return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
 
 
-def run_benchmarks(as_json: bool = False, quick: bool = False, only: list[str] | None = None) -> int:
-    """Run the benchmarks, print one table (or JSON); exit status 0 even when a target is missed."""
+def run_benchmarks(
+    as_json: bool = False,
+    quick: bool = False,
+    only: list[str] | None = None,
+    extra: dict[str, Callable[[bool], list[Figure]]] | None = None,
+) -> int:
+    """Run the benchmarks, print one table (or JSON); exit status 0 even when a target is missed.
+
+    ``extra`` adds benchmarks that live outside core (the app's, which needs Textual).
+    """
     figures: list[Figure] = []
-    for name, fn in BENCHMARKS.items():
+    for name, fn in {**BENCHMARKS, **(extra or {})}.items():
         if only and name not in only:
             continue
         figures.extend(fn(quick))

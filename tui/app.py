@@ -108,7 +108,7 @@ class MentalistApp(App):
         Binding("ctrl+q", "quit", "Quit", priority=True),
         Binding("ctrl+c", "quit", "Quit", show=False, priority=True),
     ]
-    PLAN_HZ = 15
+    PLAN_HZ = 20  # the target is >= 15 redraws/s; timers jitter under load
     TABLE_HZ = 4
     CAMERA_HZ = 2
 

@@ -192,8 +192,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from core.bench import run_benchmarks
+    from tui.bench_app import bench_app
 
-    return run_benchmarks(as_json=args.json, quick=args.quick)
+    only = args.only.split(",") if args.only else None
+    return run_benchmarks(as_json=args.json, quick=args.quick, only=only, extra={"app": bench_app})
 
 
 def _add_run_arguments(p: argparse.ArgumentParser) -> None:
@@ -251,6 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="run the benchmarks and print each figure beside its target")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.add_argument("--only", help="comma-separated groups: sim,planner,language,app,export,...")
     p.set_defaults(func=cmd_bench)
     return parser
 
