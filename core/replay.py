@@ -89,8 +89,9 @@ class Replay:
         return lines[: bisect.bisect_right(self._chat_times, t + 1e-9)]
 
     def utterance_times(self) -> list[float]:
+        """The distinct times at which someone spoke, in order (for jumps and timeline marks)."""
         self.chat()
-        return list(self._chat_times)
+        return sorted(set(self._chat_times))
 
     def occupancy_grid(self) -> Any:
         if self._map_msg is None:
