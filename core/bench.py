@@ -10,9 +10,11 @@ import itertools
 import json
 import platform
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 from core.costmap import Costmap
 from core.planner import GridPlanner
@@ -98,9 +100,59 @@ def bench_planner(quick: bool = False) -> list[Figure]:
     ]
 
 
+def long_recording(minutes: float, path: Path) -> Path:
+    """A recording of ``minutes`` of sim time with a new random goal whenever the robot is idle."""
+    from core.language.backends import make_backend
+    from core.script import build_core
+
+    if path.exists():
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".partial.mcap")
+    core = build_core(
+        "bookstore",
+        seed=0,
+        frame="intentional",
+        backend=make_backend("rules"),
+        out=tmp,
+        scenario=f"bench {minutes:g} min",
+    )
+    while core.time < minutes * 60:
+        if not core.robot.navigator.active:
+            core.say("Go to a random place, your choice.")
+        core.tick()
+    core.close()
+    tmp.rename(path)
+    return path
+
+
+def bench_replay(quick: bool = False) -> list[Figure]:
+    """Open a long recording and seek anywhere in it."""
+    import random
+
+    from core.replay import Replay
+
+    minutes = 5 if quick else 30
+    path = long_recording(minutes, Path(tempfile.gettempdir()) / "mentalist-bench" / f"session-{minutes}min.mcap")
+    rng = random.Random(0)
+    worst, times = 0.0, []
+    for _ in range(10 if quick else 25):
+        t0 = time.perf_counter()
+        replay = Replay(path)
+        replay.state_at(rng.uniform(replay.start, replay.end))
+        dt = (time.perf_counter() - t0) * 1e3
+        times.append(dt)
+        worst = max(worst, dt)
+    return [
+        figure("replay", f"open + seek, {minutes}-min recording, median", statistics.median(times), "ms"),
+        figure("replay", f"open + seek, {minutes}-min recording, worst", worst, "ms", "< 100"),
+    ]
+
+
 BENCHMARKS: dict[str, Callable[[bool], list[Figure]]] = {
     "sim": bench_sim,
     "planner": bench_planner,
+    "replay": bench_replay,
 }
 
 
