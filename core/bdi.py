@@ -15,6 +15,7 @@ it never chooses words — the narrator does, in the active frame.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal
 
@@ -34,6 +35,7 @@ EVENT_TYPES = (
     "recovery",
     "frame_changed",
 )
+LOG_IN_MEMORY = 2000
 IntentionStatus = Literal["pending", "active", "succeeded", "failed", "canceled", "done"]
 
 
@@ -168,8 +170,11 @@ class Agent:
         self.beliefs = BeliefBase()
         self.desires: list[Desire] = []
         self.intention: Intention | None = None
-        self.transitions: list[Transition] = []
-        self.events: list[Event] = []
+        # The full log goes to the recording; in memory only the recent past is
+        # kept, so a session can run for hours without growing.
+        self.transitions: deque[Transition] = deque(maxlen=LOG_IN_MEMORY)
+        self.events: deque[Event] = deque(maxlen=LOG_IN_MEMORY)
+        self.last_transitions: list[Transition] = []  # those of the latest step
         b = self.beliefs
         b.tell(
             Belief(
@@ -215,12 +220,13 @@ class Agent:
     def step(self, now: float, events: list[Event]) -> list[Action]:
         """Handle this cycle's events in order; return the actions to execute."""
         actions: list[Action] = []
+        self.last_transitions = []
         for event in events:
             out = self._handle(event)
+            tr = Transition(now, event, self.beliefs.all(), tuple(self.desires), self.intention, tuple(out))
             self.events.append(event)
-            self.transitions.append(
-                Transition(now, event, self.beliefs.all(), tuple(self.desires), self.intention, tuple(out))
-            )
+            self.transitions.append(tr)
+            self.last_transitions.append(tr)
             actions.extend(out)
         return actions
 

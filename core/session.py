@@ -346,11 +346,10 @@ class SessionCore:
 
     def _deliberate(self, events: list[Event]) -> None:
         now = self.time
-        n = len(self.agent.transitions)
         actions = self.agent.step(now, events)
         for event in events:
             self._record_json("/events", {"t": event.t, "type": event.type, "payload": _jsonable(event.payload)})
-        for tr in self.agent.transitions[n:]:
+        for tr in self.agent.last_transitions:
             self._record_json("/bdi/transition", _jsonable(tr.to_dict()))
             self._emit(SessionEvent("transition", now, {"transition": tr}))
         rejected = False
