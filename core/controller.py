@@ -66,6 +66,11 @@ class RegulatedPurePursuit:
         self._goal_yaw = goal_yaw
         self.xy_reached = False
 
+    @property
+    def closest_index(self) -> int:
+        """Index of the plan point the robot was last closest to."""
+        return self._closest
+
     def distance_remaining(self, pose: Pose2D) -> float:
         """Path length from the robot's closest path point to the goal."""
         path = self._path

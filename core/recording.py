@@ -309,7 +309,8 @@ class Recorder:
             self.error = f"cannot create recording {self.path}: {exc}"
             raise RecordingError(self.error) from exc
         # Defaults kept on purpose: rosbag2 needs the statistics and the message indexes.
-        self._writer = Writer(self._stream)
+        # Chunks of 256 KiB (not mcap's 1 MiB) keep a replay's seek to one small decompression.
+        self._writer = Writer(self._stream, chunk_size=256 * 1024)
         with self._lock:
             self._guard(self._start, metadata)
         self._last_flush = time.monotonic()
@@ -725,7 +726,14 @@ class MessageStream(Iterator[RecordedMessage]):
     once iteration has ended.
     """
 
-    def __init__(self, path: str | Path, topics: set[str] | None, start: float | None, end: float | None) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        topics: set[str] | None,
+        start: float | None,
+        end: float | None,
+        opened: RecordingIndex | None = None,
+    ) -> None:
         if isinstance(topics, str):
             topics = {topics}
         self._topics = None if topics is None else set(topics)
@@ -733,6 +741,13 @@ class MessageStream(Iterator[RecordedMessage]):
         self._end = None if end is None else round(end * _NS)
         if self._start is not None and self._end is not None and self._start > self._end:
             raise ValueError(f"read_messages: start {start} is after end {end}")
+        self._opened = opened
+        if opened is not None:
+            self.report = ReadReport(path=str(opened.path), complete=True)
+            self._decoders = opened.decoders  # shared: building a decoder parses the schema
+            self._factory = opened.factory
+            self._gen = self._indexed(opened.reader, opened.summary)
+            return
         path_, self._f, self._size = _open_checked(path)
         self.report = ReadReport(path=str(path_))
         self._decoders: dict[int, Any] = {}
@@ -809,9 +824,10 @@ class MessageStream(Iterator[RecordedMessage]):
         return next(self._gen)
 
     def close(self) -> None:
-        """Stop reading and close the file."""
+        """Stop reading and close the file (an index's file stays open for its next read)."""
         self._gen.close()
-        self._f.close()
+        if self._opened is None:
+            self._f.close()
 
     def __enter__(self) -> Self:
         return self
@@ -835,6 +851,33 @@ def read_messages(
         RecordingError: the file is missing, empty or not MCAP at all.
     """
     return MessageStream(path, topics, start, end)
+
+
+class RecordingIndex:
+    """A closed recording held open, its summary parsed once, for many windowed reads.
+
+    Replay seeks with it: each read then costs the chunks it touches, not the summary again.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        """Raises RecordingError when the file is unreadable or has no summary (cut short)."""
+        self.path, self._f, size = _open_checked(path)
+        reader, summary, why = _read_summary(self._f, size)
+        if reader is None or summary is None:
+            self._f.close()
+            raise RecordingError(f"{self.path}: no index to seek with ({why}); read it sequentially")
+        self.reader, self.summary = reader, summary
+        self.decoders: dict[int, Any] = {}
+        self.factory = DecoderFactory()
+
+    def messages(
+        self, topics: set[str] | None = None, start: float | None = None, end: float | None = None
+    ) -> MessageStream:
+        """Like :func:`read_messages`, through the open index."""
+        return MessageStream(self.path, topics, start, end, opened=self)
+
+    def close(self) -> None:
+        self._f.close()
 
 
 def _merge_metadata(records: Iterator[Metadata] | list[Metadata]) -> dict[str, str]:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.recording import ReadReport, RecordingError, inspect, read_messages
+from core.recording import ReadReport, RecordingError, RecordingIndex, inspect, read_messages
 
 WINDOW = 0.3  # s: a keyframe is written every 0.25 s of sim time
 POSE_TOPICS = {"/ground_truth", "/odom", "/tf", "/cmd_vel", "/scan", "/bdi/state", "/bdi/transition", "/frame"}
@@ -70,6 +70,18 @@ class Replay:
         self._map_msg: Any = None
         self._plans: dict[float, list[tuple[float, float]]] = {}
         self.report: ReadReport | None = None
+        # A complete file is held open with its index; a cut-short one is read sequentially.
+        self._index = RecordingIndex(self.path) if self.complete else None
+
+    def _read(self, topics: set[str] | None = None, start: float | None = None, end: float | None = None):
+        if self._index is not None:
+            return self._index.messages(topics, start, end)
+        return read_messages(self.path, topics=topics, start=start, end=end)
+
+    def close(self) -> None:
+        if self._index is not None:
+            self._index.close()
+            self._index = None
 
     @property
     def duration(self) -> float:
@@ -78,7 +90,7 @@ class Replay:
     def chat(self) -> list[dict[str, Any]]:
         """Every /chat line (user and robot), in order; read once."""
         if self._chat is None:
-            stream = read_messages(self.path, topics={"/chat"})
+            stream = self._read({"/chat"})
             self._chat = [m.payload for m in stream if m.payload is not None]
             self.report = stream.report
             self._chat_times = [float(line.get("t", 0.0)) for line in self._chat]
@@ -95,7 +107,7 @@ class Replay:
 
     def occupancy_grid(self) -> Any:
         if self._map_msg is None:
-            for m in read_messages(self.path, topics={"/map"}):
+            for m in self._read({"/map"}):
                 self._map_msg = m.msg
                 break
         return self._map_msg
@@ -105,7 +117,7 @@ class Replay:
             return []
         if plan_t not in self._plans:
             poses: list[tuple[float, float]] = []
-            for m in read_messages(self.path, topics={"/plan"}, start=plan_t - 1e-6, end=plan_t + 1e-3):
+            for m in self._read({"/plan"}, start=plan_t - 1e-6, end=plan_t + 1e-3):
                 poses = [(p.pose.position.x, p.pose.position.y) for p in m.msg.poses]
             self._plans[plan_t] = poses
         return self._plans[plan_t]
@@ -115,7 +127,7 @@ class Replay:
         t = min(max(t, self.start), self.end)
         state = ReplayState(t)
         applier = _Applier(self, state)
-        for m in read_messages(self.path, topics=POSE_TOPICS, start=max(self.start, t - WINDOW), end=t + 1e-6):
+        for m in self._read(POSE_TOPICS, start=max(self.start, t - WINDOW), end=t + 1e-6):
             applier.apply(m)
         applier.finish()
         return state
@@ -158,7 +170,12 @@ class _Applier:
             state.desires = k.get("desires", [])
             state.intention = k.get("intention")
             state.chat_count = k.get("chat_count", 0)
-            state.plan = self.replay._plan_at(k.get("plan_t")) if k.get("active") else []
+            if not k.get("active"):
+                state.plan = []
+            elif "plan" in k:
+                state.plan = [(p[0], p[1]) for p in k["plan"]]
+            else:  # recordings from before keyframes carried the plan
+                state.plan = self.replay._plan_at(k.get("plan_t"))
         elif topic == "/bdi/transition" and m.payload:
             tr = m.payload
             state.beliefs = tr.get("beliefs", state.beliefs)
@@ -195,7 +212,7 @@ class ReplayCursor:
         self.state = r.state_at(t)
         self._applier = _Applier(r, self.state)
         self.state.t = t
-        self._stream = read_messages(r.path, topics=POSE_TOPICS, start=t + 1e-6)
+        self._stream = r._read(POSE_TOPICS, start=t + 1e-6)
         self._next = None
         return self.state
 

@@ -329,6 +329,14 @@ class SessionCore:
         if plan is not None and goal is not None:
             self._last_plan_id = goal.goal_id
 
+    def _plan_preview(self) -> list[list[float]]:
+        nav = self.robot.navigator
+        if nav.plan is None or not nav.active:
+            return []
+        poses = nav.plan.poses[nav.controller.closest_index :]
+        thinned = poses[::4] + ([poses[-1]] if len(poses) % 4 != 1 else [])
+        return [[round(x, 3), round(y, 3)] for x, y in thinned]
+
     def keyframe(self, snap: Snapshot) -> dict[str, Any]:
         """The whole visible state at one moment, so a replay can seek with a short read."""
         agent = self.agent
@@ -342,6 +350,8 @@ class SessionCore:
             "chat_count": len(self.transcript),
             "plan_t": self._last_plan_t,
             "active": self.robot.navigator.active,
+            # The remaining plan, thinned to about 20 cm, so a seek needs no second read.
+            "plan": self._plan_preview(),
         }
 
     def _deliberate(self, events: list[Event]) -> None:
