@@ -1,0 +1,279 @@
+"""Stimulus export: videos that decode, subtitles on the utterance times, hashes that match."""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+import av
+import pytest
+
+from core.audit_cli import audit_recording
+from core.export import CUE_MAX, cues, export, find_tasks, srt, vtt
+from core.recording import RecordingError
+from core.renarrate import sha256_file
+
+FPS = 10
+SIZE = (320, 240)  # small videos keep the tests quick; the benchmark does 640x480
+FRAMES = ("intentional", "teleological", "mechanistic")
+STEPS = [
+    {"say": "Go to the kitchen table"},
+    {"wait": 3.0},
+    {"say": "What is your state?"},
+    {"until": "arrived", "timeout": 60},
+    {"say": "Where are you?"},
+    {"wait": 1.0},
+    {"say": "Go to the sofa"},
+    {"wait": 4.0},
+    {"say": "Stop"},
+    {"wait": 1.0},
+]
+
+
+def record(path: Path, steps: list[dict], flush: float | None = None) -> Path:
+    """A real scripted session in the small house (rules backend), recorded to ``path``."""
+    from core.recording import Recorder
+    from core.scenario import parse_scenario
+    from core.script import run_script
+
+    scenario = parse_scenario({"world": "small_house", "seed": 0, "frame": "intentional", "steps": steps}, "test")
+    with pytest.MonkeyPatch.context() as mp:
+        if flush is not None:  # many small chunks, so that a cut file keeps a readable prefix
+            mp.setattr(Recorder.__init__, "__kwdefaults__", {"flush_interval": flush})
+        result = run_script(scenario, fast=True, out=path)
+    assert result.recording_error is None
+    return path
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return record(tmp_path_factory.mktemp("export") / "session.mcap", STEPS, flush=0.02)
+
+
+@pytest.fixture(scope="module")
+def exported(source: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, list]:
+    out = tmp_path_factory.mktemp("stimuli")
+    calls: list[tuple[int, int, str]] = []
+    result = export(source, out, FRAMES, fps=FPS, size=SIZE, progress=lambda d, t, label: calls.append((d, t, label)))
+    return out, result, calls
+
+
+def decode(path: Path) -> tuple[int, int, int, str, str]:
+    with av.open(str(path)) as c:
+        stream = c.streams.video[0]
+        frames = list(c.decode(stream))
+        return len(frames), frames[0].width, frames[0].height, stream.codec_context.name, frames[0].format.name
+
+
+def test_one_folder_per_task_with_outcomes(exported: tuple[Path, dict, list]) -> None:
+    out, result, _ = exported
+    tasks = result["tasks"]
+    assert [(t["target"], t["outcome"]) for t in tasks] == [("table", "reached"), ("sofa", "canceled")]
+    assert [t["command"] for t in tasks] == ["Go to the kitchen table", "Go to the sofa"]
+    top = json.loads((out / "manifest.json").read_text())
+    assert [t["folder"] for t in top["tasks"]] == [t["folder"] for t in tasks]
+    assert top["world"] == "small_house" and top["language"]["backend"] == "rules"
+    assert result["truncated"] is None and result["notes"] == []
+    for t in tasks:
+        assert (out / t["folder"] / "manifest.json").is_file()
+
+
+def test_videos_decode_with_the_expected_frames_and_size(exported: tuple[Path, dict, list]) -> None:
+    out, result, _ = exported
+    for t in result["tasks"]:
+        m = json.loads((out / t["folder"] / "manifest.json").read_text())
+        video = m["video"]
+        for view in ("plan_view", "front_view"):
+            n, w, h, codec, fmt = decode(out / t["folder"] / f"{view}.mp4")
+            assert (w, h, codec, fmt) == (*SIZE, "h264", "yuv420p")
+            assert n == video[view]["frames"]
+            assert abs(n - video["duration"] * FPS) <= 1
+        # The video runs from the command to the goal's end plus the tail (when the session has it).
+        assert video["start"] == m["task"]["start"]
+        assert m["task"]["end"] - 1 / FPS <= video["end"] <= m["task"]["end"] + 2.0 + 1 / FPS
+        assert video["front_view"]["render_size"] == [SIZE[0] // 2, SIZE[1] // 2]
+
+
+def _srt_cues(text: str) -> list[tuple[float, float, str]]:
+    def secs(s: str) -> float:
+        h, m, rest = s.split(":")
+        return int(h) * 3600 + int(m) * 60 + float(rest.replace(",", "."))
+
+    found = re.findall(r"(\d\d:\d\d:\d\d[,.]\d{3}) --> (\d\d:\d\d:\d\d[,.]\d{3})\n(.*)", text)
+    return [(secs(a), secs(b), body) for a, b, body in found]
+
+
+def test_subtitles_are_timed_to_the_utterances(exported: tuple[Path, dict, list]) -> None:
+    out, result, _ = exported
+    for t in result["tasks"]:
+        for frame in FRAMES:
+            folder = out / t["folder"] / frame
+            doc = json.loads((folder / "transcript.json").read_text())
+            lines = doc["lines"]
+            assert lines and lines[0]["role"] == "user" and lines[0]["text"] == t["command"]
+            for cue_list in (
+                _srt_cues((folder / "subtitles.srt").read_text()),
+                _srt_cues((folder / "subtitles.vtt").read_text()),
+            ):
+                assert len(cue_list) == len(lines)
+                for (a, b, body), line in zip(cue_list, lines, strict=True):
+                    assert (
+                        a == pytest.approx(line["t"] - t["start"], abs=1e-3) == pytest.approx(line["video_t"], abs=1e-3)
+                    )
+                    assert a < b <= a + CUE_MAX + 1e-3
+                    who = "USER" if line["role"] == "user" else "ROBOT"
+                    assert body.startswith(f"{who}: ")
+            assert (folder / "subtitles.vtt").read_text().startswith("WEBVTT\n")
+
+
+def test_every_frame_has_its_words_and_the_same_behaviour(exported: tuple[Path, dict, list]) -> None:
+    out, result, _ = exported
+    assert result["narration"]["intentional"]["source"] == "recorded"
+    assert result["narration"]["mechanistic"]["source"] == "renarrated"
+    for t in result["tasks"]:
+        docs = {f: json.loads((out / t["folder"] / f / "transcript.json").read_text()) for f in FRAMES}
+        users = {
+            f: [(x["t"], x["text"], x["decision"]) for x in d["lines"] if x["role"] == "user"] for f, d in docs.items()
+        }
+        assert users["intentional"] == users["teleological"] == users["mechanistic"]
+        texts = {f: [x["text"] for x in d["lines"] if x["role"] == "robot"] for f, d in docs.items()}
+        assert len(set(map(tuple, texts.values()))) == 3  # three different narrations of one behaviour
+        for f in FRAMES:
+            assert {x["frame"] for x in docs[f]["lines"] if x["role"] == "robot"} == {f}
+            report = audit_recording(out / t["folder"] / f / "transcript.json")
+            assert report["ok"], report["frames"]
+
+
+def test_manifest_hashes_match_the_files(exported: tuple[Path, dict, list]) -> None:
+    out, result, _ = exported
+    for t in result["tasks"]:
+        folder = out / t["folder"]
+        m = json.loads((folder / "manifest.json").read_text())
+        on_disk = {p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file()} - {"manifest.json"}
+        assert set(m["files"]) == on_disk
+        assert {"plan_view.mp4", "front_view.mp4", "trajectory.png"} <= on_disk
+        for name, digest in m["files"].items():
+            assert sha256_file(folder / name) == digest, name
+        # The bare item is the two videos; each framed item adds its words to the same videos.
+        assert m["items"]["bare"] == {"plan_view": "plan_view.mp4", "front_view": "front_view.mp4"}
+        for f in FRAMES:
+            assert m["items"][f]["plan_view"] == "plan_view.mp4" and (folder / m["items"][f]["subtitles_srt"]).is_file()
+            session = folder / m["session_transcripts"][f]["file"]
+            assert sha256_file(session) == m["session_transcripts"][f]["sha256"]
+        assert m["source"]["sha256"] == result["source"]["sha256"]
+        with av.open(str(folder / "trajectory.png")) as c:
+            frame = next(c.decode(video=0))
+            assert (frame.width, frame.height) == SIZE
+
+
+def test_progress_is_reported_up_to_the_total(exported: tuple[Path, dict, list]) -> None:
+    _, result, calls = exported
+    assert calls
+    done = [d for d, _, _ in calls]
+    assert done == sorted(done) and done[-1] == calls[-1][1]
+    assert calls[-1][1] == 2 * result["timings"]["frames_per_view"]
+
+
+def test_workers_and_in_process_rendering_give_the_same_video(
+    source: Path, exported: tuple[Path, dict, list], tmp_path: Path
+) -> None:
+    out, result, _ = exported
+    alone = export(source, tmp_path, ("mechanistic",), fps=FPS, size=SIZE, workers=0)
+    for a, b in zip(result["tasks"], alone["tasks"], strict=True):
+        assert sha256_file(out / a["folder"] / "front_view.mp4") == sha256_file(
+            tmp_path / b["folder"] / "front_view.mp4"
+        )
+        assert sha256_file(out / a["folder"] / "plan_view.mp4") == sha256_file(tmp_path / b["folder"] / "plan_view.mp4")
+
+
+def test_a_failing_worker_leaves_its_frames_to_the_main_process(
+    source: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import core.export
+
+    monkeypatch.setattr(core.export, "_worker_command", lambda *a: [sys.executable, "-c", "raise SystemExit(3)"])
+    result = export(source, tmp_path, ("intentional",), fps=FPS, size=SIZE)
+    assert any("worker" in note and "exit code 3" in note for note in result["notes"])
+    for t in result["tasks"]:
+        n, *_ = decode(tmp_path / t["folder"] / "front_view.mp4")
+        assert abs(n - t["duration"] * FPS) <= 1
+
+
+def test_truncated_recording_exports_up_to_the_damage(source: Path, tmp_path: Path) -> None:
+    cut = tmp_path / "cut.mcap"
+    data = source.read_bytes()
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    result = export(cut, tmp_path / "out", FRAMES, fps=FPS, size=SIZE)
+    assert result["truncated"]
+    assert result["tasks"] and result["tasks"][-1]["outcome"] == "truncated"
+    last = result["tasks"][-1]
+    m = json.loads((tmp_path / "out" / last["folder"] / "manifest.json").read_text())
+    assert m["truncated"] == result["truncated"]
+    n, *_ = decode(tmp_path / "out" / last["folder"] / "plan_view.mp4")
+    assert n == m["video"]["plan_view"]["frames"] and abs(n - m["video"]["duration"] * FPS) <= 1
+    assert json.loads((tmp_path / "out" / "manifest.json").read_text())["truncated"] == result["truncated"]
+
+
+def test_not_a_recording(tmp_path: Path) -> None:
+    bad = tmp_path / "video.mp4"
+    bad.write_bytes(b"\x00\x00\x00\x18ftypmp42")
+    with pytest.raises(RecordingError, match="not an MCAP"):
+        export(bad, tmp_path / "out")
+    with pytest.raises(RecordingError, match="no such"):
+        export(tmp_path / "missing.mcap", tmp_path / "out")
+
+
+def _ev(t: float, kind: str, **payload) -> dict:
+    return {"t": t, "type": kind, "payload": payload}
+
+
+def test_find_tasks_from_events() -> None:
+    move = {"action": "move", "target": "bed"}
+    chat = [
+        {"t": 0.0, "role": "user", "text": "Go to bed", "decision": move},
+        {"t": 0.0, "role": "robot", "text": "ok"},
+        {"t": 2.0, "role": "user", "text": "Go to the moon", "decision": {"action": "chat", "target": None}},
+        {"t": 3.0, "role": "user", "text": "Go to tv", "decision": {"action": "move", "target": "tv"}},
+        {"t": 9.0, "role": "robot", "text": "there"},
+        {"t": 10.0, "role": "user", "text": "Go to the wall", "decision": {"action": "move", "target": "wall"}},
+    ]
+    events = [
+        _ev(0.0, "user_input", text="Go to bed", decision=move),
+        _ev(0.0, "goal_accepted", goal_id=1, target="bed"),
+        _ev(0.0, "goal_accepted", goal_id=1, target="bed"),
+        _ev(2.0, "user_input", text="Go to the moon", decision={"action": "chat", "target": None}),
+        _ev(3.0, "user_input", text="Go to tv", decision={"action": "move", "target": "tv"}),
+        _ev(3.0, "goal_accepted", goal_id=2, target="tv"),
+        _ev(3.05, "goal_canceled", goal_id=1, target="bed", preempted=True),
+        _ev(9.0, "goal_reached", goal_id=2, target="tv"),
+        _ev(10.0, "user_input", text="Go to the wall", decision={"action": "move", "target": "wall"}),
+        _ev(10.0, "goal_rejected", target="wall"),
+    ]
+    tasks = find_tasks(chat, events, end=12.0)
+    assert [(t.target, t.start, t.end, t.outcome) for t in tasks] == [
+        ("bed", 0.0, 3.0, "superseded"),
+        ("tv", 3.0, 9.0, "reached"),
+    ]
+    assert [(t.chat_start, t.chat_end) for t in tasks] == [(0, 3), (3, 6)]
+
+
+def test_cues_overlap_at_one_moment_and_end_at_the_next_line() -> None:
+    lines = [
+        {"t": 10.0, "role": "user", "text": "Go"},
+        {"t": 10.0, "role": "robot", "text": "Going"},
+        {"t": 11.5, "role": "user", "text": "Why?"},
+        {"t": 30.0, "role": "robot", "text": "Here  \n now"},
+    ]
+    assert cues(lines, 10.0) == [
+        (0.0, 1.5, "USER: Go"),
+        (0.0, 1.5, "ROBOT: Going"),
+        (1.5, 5.5, "USER: Why?"),
+        (20.0, 24.0, "ROBOT: Here now"),
+    ]
+    assert srt(cues(lines[:1], 10.0)) == "1\n00:00:00,000 --> 00:00:04,000\nUSER: Go\n"
+    assert (
+        vtt([(61.25, 62.0, "ROBOT: a <b> & c")])
+        == "WEBVTT\n\n00:01:01.250 --> 00:01:02.000\nROBOT: a &lt;b&gt; &amp; c\n"
+    )
