@@ -53,6 +53,7 @@ REPLY_SITUATIONS = frozenset({"move", "move_random", "move_same", "stop", "stop_
 }
 _NS = 1_000_000_000
 _FLUSH_NS = _NS  # close a chunk each second of log time, as the Recorder does, so seeks stay short
+_CHUNK_BYTES = 256 * 1024  # the Recorder's chunk size: a replay seek decompresses one small chunk
 try:
     from zstandard import ZstdError as _ZstdError
 except ImportError:  # pragma: no cover - zstandard is a hard dependency of mcap
@@ -268,7 +269,7 @@ def renarrate(
     source_frames: set[str] = set()
     try:
         with open(tmp, "wb") as f:
-            writer = Writer(f)
+            writer = Writer(f, chunk_size=_CHUNK_BYTES)
             _copy(
                 src,
                 writer,
