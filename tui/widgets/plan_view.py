@@ -68,32 +68,42 @@ class PlanView(Widget):
         self.refresh()
 
     # ---- geometry --------------------------------------------------------
+    MARGIN = 0.2  # m around the bounds, so the outer walls show
+
+    def _extent(self) -> tuple[float, float, float, float]:
+        w, m = self.world, self.MARGIN
+        return w.x_min - m, w.x_max + m, w.y_min - m, w.y_max + m
+
     def _scale(self, width: int, height: int) -> tuple[float, float, float, float]:
         """Metres per column and per row (a cell is about twice as tall as wide), and the offsets."""
-        w = self.world
-        per_col = max(w.width / max(width, 1), w.height / (2 * max(height, 1)))
+        x0, x1, y0, y1 = self._extent()
+        per_col = max((x1 - x0) / max(width, 1), (y1 - y0) / (2 * max(height, 1)))
         per_row = 2 * per_col
-        used_w, used_h = w.width / per_col, w.height / per_row
+        used_w, used_h = (x1 - x0) / per_col, (y1 - y0) / per_row
         return per_col, per_row, (width - used_w) / 2, (height - used_h) / 2
 
     def to_cell(self, x: float, y: float, width: int, height: int) -> tuple[int, int]:
         per_col, per_row, off_c, off_r = self._scale(width, height)
-        col = int(off_c + (x - self.world.x_min) / per_col)
-        row = int(off_r + (self.world.y_max - y) / per_row)
+        x0, _, _, y1 = self._extent()
+        col = int(off_c + (x - x0) / per_col)
+        row = int(off_r + (y1 - y) / per_row)
         return row, col
 
     def _build_base(self, width: int, height: int) -> list[list[tuple[str, str]]]:
         grid = [[(" ", "") for _ in range(width)] for _ in range(height)]
         per_col, per_row, off_c, off_r = self._scale(width, height)
         w = self.world
+        x0, x1, y0, y1 = self._extent()
         for r in range(height):
-            y = w.y_max - (r - off_r + 0.5) * per_row
+            y = y1 - (r - off_r + 0.5) * per_row
             for c in range(width):
-                x = w.x_min + (c - off_c + 0.5) * per_col
-                if not (w.x_min - 0.2 <= x <= w.x_max + 0.2 and w.y_min - 0.2 <= y <= w.y_max + 0.2):
+                x = x0 + (c - off_c + 0.5) * per_col
+                if not (x0 <= x <= x1 and y0 <= y <= y1):
                     continue
                 for box in w.boxes:
-                    if box.contains(x, y, margin=min(per_col, per_row) / 2.5):
+                    # Walls are thin: grow them by half a cell so they never fall between cells.
+                    grow = max(per_col, per_row) / 2 if box.kind == "wall" else min(per_col, per_row) / 2.5
+                    if box.contains(x, y, margin=grow):
                         grid[r][c] = (KIND_CHARS.get(box.kind, "▒"), KIND_STYLES.get(box.kind, "grey50"))
                         break
                 else:
@@ -134,7 +144,7 @@ class PlanView(Widget):
             for x, y in s.hits:
                 put(x, y, "+", "red", over_furniture=True)
         sector = int(((s.yaw % (2 * math.pi)) + math.pi / 8) // (math.pi / 4)) % 8
-        put(s.x, s.y, ARROWS[sector], "bold yellow on grey15", over_furniture=True)
+        put(s.x, s.y, ARROWS[sector], "bold black on yellow", over_furniture=True)
         text = Text(no_wrap=True, overflow="crop")
         for r, row in enumerate(grid):
             # Append runs of one style at a time: far fewer spans than one per cell.
