@@ -156,6 +156,18 @@ BENCHMARKS: dict[str, Callable[[bool], list[Figure]]] = {
 }
 
 
+def _register_optional() -> None:
+    # Benchmarks whose modules pull in heavier dependencies (video, models) load lazily.
+    from core.bench_export import bench_export
+
+    BENCHMARKS["export"] = bench_export
+    try:
+        from core.bench_language import bench_language
+    except ImportError:
+        return
+    BENCHMARKS["language"] = bench_language
+
+
 def machine() -> str:
     import os
 
@@ -172,6 +184,7 @@ def run_benchmarks(
 
     ``extra`` adds benchmarks that live outside core (the app's, which needs Textual).
     """
+    _register_optional()
     figures: list[Figure] = []
     for name, fn in {**BENCHMARKS, **(extra or {})}.items():
         if only and name not in only:

@@ -120,7 +120,15 @@ class Simulator:
             p.setGravity(0, 0, -9.81, physicsClientId=cid)
             p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=1, physicsClientId=cid)
             plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
-            self._plane = p.createMultiBody(0, plane, physicsClientId=cid)
+            # A plane has no visual in the TinyRenderer: a thin floor slab gives the camera a floor.
+            floor = p.createVisualShape(
+                p.GEOM_BOX,
+                halfExtents=[world.width / 2 + 1, world.height / 2 + 1, 0.005],
+                visualFramePosition=[(world.x_min + world.x_max) / 2, (world.y_min + world.y_max) / 2, -0.005],
+                rgbaColor=[0.72, 0.68, 0.6, 1.0],
+                physicsClientId=cid,
+            )
+            self._plane = p.createMultiBody(0, plane, floor, physicsClientId=cid)
             p.changeDynamics(self._plane, -1, lateralFriction=1.0, physicsClientId=cid)
             for box in world.boxes:
                 self.add_obstacle(box)

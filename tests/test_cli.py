@@ -45,3 +45,34 @@ def test_bad_arguments_get_one_clear_line(args, message):
     assert out.returncode == 2
     assert message in out.stderr
     assert "Traceback" not in out.stderr
+
+
+SAMPLE = "recordings/sample_paper_bookstore.mcap"
+
+
+def test_audit_renarrate_and_export_from_the_command_line(tmp_path):
+    audit = mentalist("audit", SAMPLE)
+    assert audit.returncode == 0 and "PASS" in audit.stdout
+    out = tmp_path / "mech.mcap"
+    renarrated = mentalist("renarrate", SAMPLE, "--frame", "physical", "--out", str(out))
+    assert renarrated.returncode == 0, renarrated.stderr
+    assert json.loads(mentalist("inspect", str(out), "--json").stdout)["metadata"]["frame"] == "mechanistic"
+    assert mentalist("audit", str(out)).returncode == 0
+    bad = mentalist("export", SAMPLE, "--out", str(tmp_path / "x"), "--size", "big")
+    assert bad.returncode == 2 and "--size must look like 640x480" in bad.stderr
+    bad = mentalist("export", str(tmp_path / "none.mcap"), "--out", str(tmp_path / "x"))
+    assert bad.returncode == 2 and "none.mcap" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_inspect_a_damaged_file_says_so(tmp_path):
+    from pathlib import Path
+
+    data = Path(SAMPLE).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    out = mentalist("inspect", str(cut))
+    assert out.returncode == 0 and "CUT SHORT" in out.stdout
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x00" * 100)
+    out = mentalist("inspect", str(junk))
+    assert out.returncode == 2 and "junk.mcap" in out.stderr and "Traceback" not in out.stderr

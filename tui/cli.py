@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 
 class UsageError(Exception):
@@ -155,8 +156,6 @@ def cmd_run(args: argparse.Namespace) -> int:
             Frame.parse(args.frame)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    from pathlib import Path
-
     from tui.app import AppConfig, run_app
 
     config = AppConfig(
@@ -188,6 +187,118 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if app.renarrated:
         print(f"re-narrated recording: {app.renarrated}")
     return 0
+
+
+class _ProgressBar:
+    """A progress bar on stderr (rich), fed by the core's progress(done, total, label) callbacks."""
+
+    def __init__(self, description: str) -> None:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        self.progress = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TextColumn("{task.percentage:>3.0f}%"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            transient=False,
+        )
+        self.task = self.progress.add_task(description, total=None)
+
+    def __enter__(self) -> _ProgressBar:
+        self.progress.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.progress.stop()
+
+    def __call__(self, done: int, total: int, label: str) -> None:
+        self.progress.update(self.task, completed=done, total=max(total, 1), description=label[:40])
+
+
+def _frames_arg(text: str) -> list[str]:
+    from core.language.model import Frame
+
+    try:
+        return [Frame.parse(f).value for f in text.split(",") if f.strip()]
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def cmd_renarrate(args: argparse.Namespace) -> int:
+    from core.language.backends import BackendError
+    from core.recording import RecordingError
+    from core.renarrate import renarrate
+
+    frame = _frames_arg(args.frame)[0]
+    try:
+        with _ProgressBar("re-narrating") as bar:
+            report = renarrate(
+                Path(args.recording),
+                frame,
+                Path(args.out),
+                llm=args.llm,
+                transcript=Path(args.transcript) if args.transcript else None,
+                progress=bar,
+            )
+    except (RecordingError, BackendError, ValueError, OSError) as exc:
+        raise UsageError(str(exc)) from None
+    if args.json:
+        print(json.dumps(report, indent=2, default=str))
+    else:
+        print(f"{args.out}: re-narrated in the {frame} frame from {args.recording}")
+        for key in ("counts", "problems", "truncated", "audit"):
+            if report.get(key):
+                print(f"  {key}: {report[key]}")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from core.export import ExportError, export
+    from core.recording import RecordingError
+
+    frames = _frames_arg(args.frames)
+    try:
+        width, height = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--size must look like 640x480, not {args.size!r}") from None
+    if not (16 <= width <= 3840 and 16 <= height <= 2160 and 1 <= args.fps <= 60):
+        raise UsageError("--size must be 16x16 to 3840x2160 and --fps 1 to 60")
+    try:
+        with _ProgressBar("exporting") as bar:
+            result = export(
+                Path(args.recording),
+                Path(args.out),
+                frames=frames,
+                fps=args.fps,
+                size=(width, height),
+                progress=bar,
+                llm=args.llm,
+            )
+    except (RecordingError, ExportError, OSError) as exc:
+        raise UsageError(str(exc)) from None
+    if args.json:
+        print(json.dumps(result, indent=2, default=str))
+        return 0
+    tasks = result.get("tasks", [])
+    print(f"{args.out}: {len(tasks)} task(s) from {args.recording}")
+    for task in tasks:
+        print(f"  {task.get('folder', task.get('index'))}: {task.get('command', '')!r} -> {task.get('outcome', '')}")
+    if result.get("truncated"):
+        print(f"  the recording was cut short: {result['truncated']} (exported as far as the damage)")
+    return 0
+
+
+def cmd_audit(args: argparse.Namespace) -> int:
+    from core.audit_cli import audit_recording, format_audit
+    from core.recording import RecordingError
+
+    try:
+        report = audit_recording(Path(args.source))
+    except (RecordingError, OSError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    print(json.dumps(report, indent=2, default=str) if args.json else format_audit(report))
+    return 0 if report.get("ok") else 1
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -249,6 +360,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recording")
     p.add_argument("--paused", action="store_true", help="start paused")
     p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("renarrate", help="the same behaviour, the narration regenerated in another frame")
+    p.add_argument("recording")
+    p.add_argument("--frame", required=True)
+    p.add_argument("--llm", default="rules")
+    p.add_argument("--out", required=True)
+    p.add_argument("--transcript")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_renarrate)
+
+    p = sub.add_parser("export", help="stimuli: per task, plan-view and front-view videos, subtitles per frame")
+    p.add_argument("recording")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--frames", default="intentional,teleological,mechanistic")
+    p.add_argument("--fps", type=int, default=10)
+    p.add_argument("--size", default="640x480")
+    p.add_argument("--llm", default="rules", help="narrator for the frames not recorded")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("audit", help="manipulation check: every robot line in frame and grounded")
+    p.add_argument("source", help="a recording (.mcap) or a transcript (.jsonl)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_audit)
 
     p = sub.add_parser("bench", help="run the benchmarks and print each figure beside its target")
     p.add_argument("--json", action="store_true")
