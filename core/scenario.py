@@ -19,7 +19,6 @@ frame = "mechanistic"      # switch frame
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -69,13 +68,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if not path.exists():
         shipped = ", ".join(scenario_names())
         raise ScenarioError(f"{path}: no such scenario file (shipped scenarios: {shipped})")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot read the scenario ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc}); fix the syntax at that line") from None
-    return parse_scenario(data, str(path))
+    from core.world import read_toml
+
+    return parse_scenario(read_toml(path, ScenarioError, "scenario file"), str(path))
 
 
 def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario:

@@ -129,17 +129,21 @@ def load_world(name_or_path: str | Path) -> World:
             known = ", ".join(world_names())
             raise WorldError(f"unknown world {str(name_or_path)!r}: choose one of {known}, or give a .toml path")
         path = candidate
+    return parse_world(read_toml(path, WorldError, "world file"), source=str(path))
+
+
+def read_toml(path: Path, error: type[Exception], what: str) -> dict[str, Any]:
+    """A TOML file as a table; ``error`` (naming the file and the fix) for anything unreadable."""
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise WorldError(f"{path}: no such world file") from None
+        raise error(f"{path}: no such {what}") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise WorldError(f"{path}: cannot read the world file ({exc})") from None
+        raise error(f"{path}: cannot read the {what} ({exc})") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise WorldError(f"{path}: not valid TOML ({exc}); fix the syntax at that line") from None
-    return parse_world(data, source=str(path))
+        raise error(f"{path}: not valid TOML ({exc}); fix the syntax at that line") from None
 
 
 class _Fields:
