@@ -191,10 +191,7 @@ class Navigator:
             plan = self.planner.plan((current.x, current.y), (self.goal.pose.x, self.goal.pose.y))
         except PlanningError as exc:
             self.last_plan_ms = (time.perf_counter() - t0) * 1e3
-            code = "GOAL_OCCUPIED" if "obstacle" in str(exc) or "too close" in str(exc) else "NO_VALID_PATH"
-            if "start" in str(exc).split(")")[0]:
-                code = "START_OCCUPIED"
-            self._finish(now, GoalStatus.ABORTED, code, str(exc))
+            self._finish(now, GoalStatus.ABORTED, exc.code, str(exc))
             return False
         self.last_plan_ms = (time.perf_counter() - t0) * 1e3
         self.plan = plan

@@ -22,7 +22,11 @@ SQRT2 = math.sqrt(2.0)
 
 
 class PlanningError(Exception):
-    """No plan: the reason is in the message (goal off the map, in an obstacle, unreachable)."""
+    """No plan: ``code`` says why (as Nav2's error codes do), the message says it in words."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code  # START_/GOAL_OUTSIDE_MAP, START_/GOAL_OCCUPIED, NO_VALID_PATH
 
 
 @dataclass(frozen=True)
@@ -76,7 +80,7 @@ class GridPlanner:
         cm = self.costmap
         r, c = cm.world_to_cell(x, y)
         if not cm.in_map(r, c):
-            raise PlanningError(f"the {what} ({x:.2f}, {y:.2f}) is outside the map")
+            raise PlanningError(f"{what.upper()}_OUTSIDE_MAP", f"the {what} ({x:.2f}, {y:.2f}) is outside the map")
         if self._free[r, c]:
             return r * self._w + c
         reach = math.ceil(self.tolerance / cm.params.resolution)
@@ -87,7 +91,8 @@ class GridPlanner:
         if not len(rr) or d2.min() > reach * reach:
             kind = "inside an obstacle" if cm.occupied[r, c] else "too close to obstacles for the robot"
             raise PlanningError(
-                f"the {what} ({x:.2f}, {y:.2f}) is {kind}, with no free cell within {self.tolerance:.2f} m"
+                f"{what.upper()}_OCCUPIED",
+                f"the {what} ({x:.2f}, {y:.2f}) is {kind}, with no free cell within {self.tolerance:.2f} m",
             )
         i = int(np.argmin(d2))
         return int((rr[i] + r0) * self._w + cc[i] + c0)
@@ -105,8 +110,9 @@ class GridPlanner:
                 break
         else:
             raise PlanningError(
+                "NO_VALID_PATH",
                 f"no path to the goal ({goal[0]:.2f}, {goal[1]:.2f}): it cannot be reached from "
-                f"({start[0]:.2f}, {start[1]:.2f})"
+                f"({start[0]:.2f}, {start[1]:.2f})",
             )
         cells = [g]
         while cells[-1] != s:
