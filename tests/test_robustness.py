@@ -283,6 +283,10 @@ def test_soak_an_hour_of_sim_time_with_a_command_every_few_seconds(tmp_path, wor
     core = build_core(world_name, seed=7, frame="draw", backend=make_backend("rules"), out=out)
     places = [w.name for w in core.world.waypoints]
     goals: dict[int, tuple[float, str]] = {}
+    # Every goal's latest status, from the navigator's own events (a preempted goal ends between ticks).
+    core.robot.navigator.subscribe(
+        lambda e: goals.__setitem__(e.goal.goal_id, (e.goal.accepted_at, e.goal.status.name))
+    )
     next_command, rss_warm, commands = 0.0, None, 0
     end = SOAK_HOURS * 3600
     t0 = time.monotonic()
@@ -294,10 +298,6 @@ def test_soak_an_hour_of_sim_time_with_a_command_every_few_seconds(tmp_path, wor
             if rng.random() < 0.05:
                 core.set_frame(rng.choice(["intentional", "teleological", "mechanistic"]))
         core.tick()
-        goal = core.robot.navigator.goal
-        if goal is not None:
-            goals.setdefault(goal.goal_id, (goal.accepted_at, goal.status.name))
-            goals[goal.goal_id] = (goal.accepted_at, goal.status.name)
         if rss_warm is None and core.time >= min(600.0, end / 4):
             rss_warm = _rss_mb()
     wall = time.monotonic() - t0
