@@ -30,6 +30,7 @@ from core.sim import SCAN_EVERY
 from core.world import World
 
 KEYFRAME_EVERY = 60  # physics ticks: a /bdi/state keyframe at 4 Hz, as often as the app redraws its tables
+DEFERRED_SITUATIONS = ("move", "move_random")
 CONFIDENCE_RADIUS = 0.05  # m: confidence = P(the true position is within this of the belief)
 
 
@@ -156,6 +157,7 @@ class SessionCore:
         self.notices: list[str] = []
         self._listeners: list[Callable[[SessionEvent], None]] = []
         self.narration_handler: Callable[[NarrationRequest], None] | None = None
+        self._deferred: list[tuple[str, Decision | None]] = []
         self._nav_events: list[NavEvent] = []
         self._recovery = ""
         self._last_plan_id: int | None = None
@@ -272,6 +274,9 @@ class SessionCore:
         self.agent.perceive(self._percept(snap))
         if events:
             self._deliberate(events)
+        deferred, self._deferred = self._deferred, []
+        for situation, decision in deferred:
+            self.speak(situation, decision)
         # Recorded after deliberation, so the keyframe holds this cycle's B, D and I.
         self._record_tick(snap)
         self._emit(SessionEvent("tick", self.time, {"snapshot": snap}))
@@ -383,6 +388,9 @@ class SessionCore:
             return False
         if action.kind == "stop":
             robot.cancel()
+        elif action.kind == "say" and action.situation in DEFERRED_SITUATIONS:
+            # Said after the next control cycle, so the Twist it reports is the one being published.
+            self._deferred.append((action.situation, action.decision))
         elif action.kind == "say":
             self.speak(action.situation, action.decision)
         return False
