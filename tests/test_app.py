@@ -168,3 +168,25 @@ def test_starts_in_a_real_terminal_with_no_stray_output(tmp_path):
         assert not alive, "the app did not quit on ctrl+q"
     finally:
         subprocess.run(["tmux", "kill-session", "-t", name], capture_output=True)
+
+
+async def test_palette_actions_change_world_toggle_recording_and_camera(tmp_path):
+    app = _app(tmp_path)
+    async with app.run_test(size=(140, 44)) as pilot:
+        first = app.recording
+        app.change_world("small_house")
+        await _wait_for(pilot, lambda: app.world.name == "small_house")
+        await pilot.pause(0.3)
+        assert inspect(first)["complete"]  # the old session's recording was finalized
+        assert app.recording != first and "small_house" in app.recording.name
+        app.action_toggle_recording()
+        assert app.recording is None and app.session.core.recorder is None
+        app.action_toggle_recording()
+        assert app.recording is not None and app.session.core.recorder is not None
+        await pilot.press("ctrl+o")
+        await pilot.pause(0.8)
+        camera = app.query_one("#camera")
+        assert not camera.has_class("hidden") and camera.image is not None
+        await pilot.press("ctrl+q")
+    assert all(inspect(p)["complete"] for p in tmp_path.glob("*.mcap"))
+    assert len(list(tmp_path.glob("*.mcap"))) == 3

@@ -57,7 +57,12 @@ class AppConfig:
 
 
 def recording_path(directory: Path, world: str) -> Path:
-    return directory / f"session-{datetime.now():%Y%m%d-%H%M%S}-{world}.mcap"
+    """A new timestamped file name; never one that exists (two recordings in one second)."""
+    stem = f"session-{datetime.now():%Y%m%d-%H%M%S}-{world}"
+    path, n = directory / f"{stem}.mcap", 2
+    while path.exists():
+        path, n = directory / f"{stem}-{n}.mcap", n + 1
+    return path
 
 
 def build_session(config: AppConfig, backend: Backend | None = None) -> tuple[Session, Path | None]:
