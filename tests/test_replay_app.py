@@ -35,8 +35,9 @@ async def test_replay_drives_the_same_panes(tmp_path):
         assert intentions and intentions[0][0] == state.intention["action"]
         plan = app.query_one(PlanView).state
         assert plan.x == pytest.approx(state.belief[0], abs=0.05)
+        before = max(t for t in app.replay.utterance_times() if t < app.t - 1e-6)
         await pilot.press("p")
-        assert app.t == pytest.approx(times[1])
+        assert app.t == pytest.approx(before)
         await pilot.press("plus", "plus")
         assert app.speed == 4.0
         for _ in range(6):
