@@ -671,10 +671,17 @@ class Session:
         if cancel is not None:
             cancel()
         snap = core.snapshot()  # taken here: PyBullet is only touched from the loop's thread
-        return await asyncio.wait_for(
-            asyncio.to_thread(core.interpreter.interpret, text, core.world, snap, core.decision_rng),
-            self.decision_timeout,
-        )
+        try:
+            return await asyncio.wait_for(
+                asyncio.to_thread(core.interpreter.interpret, text, core.world, snap, core.decision_rng),
+                self.decision_timeout,
+            )
+        except Exception as exc:
+            # The user's words are never lost: the rules decide this one.
+            from core.language.rules import RulesInterpreter
+
+            core.notice(f"command layer failed ({exc or type(exc).__name__}); the rules backend decided")
+            return RulesInterpreter().interpret(text, core.world, snap, core.decision_rng)
 
     def _enqueue_narration(self, request: NarrationRequest) -> None:
         self._busy += 1
