@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime
@@ -137,8 +136,6 @@ class MentalistApp(App):
         self.world = session.core.world
         self._trail: list[tuple[float, float]] = []
         self._last_trail_t = -1.0
-        self.started_at = time.monotonic()
-        self.first_paint: float | None = None
         self.utterances: list[dict] = []
 
     # ---- layout ---------------------------------------------------------
@@ -163,7 +160,6 @@ class MentalistApp(App):
             self.set_interval(1 / self.CAMERA_HZ, self._guarded(self._refresh_camera)),
         ]
         self.query_one(ChatPane).query_one("#chat-input").focus()
-        self.call_after_refresh(self._painted)
 
     def _guarded(self, refresh: Callable[[], None]) -> Callable[[], None]:
         """A timer callback that stays quiet while the screen is being torn down."""
@@ -173,9 +169,6 @@ class MentalistApp(App):
                 refresh()
 
         return run
-
-    def _painted(self) -> None:
-        self.first_paint = time.monotonic() - self.started_at
 
     def _attach(self, session: Session) -> None:
         self.session = session
