@@ -169,6 +169,8 @@ class SessionCore:
             cm = self.robot.costmap
             self._record(lambda r: r.occupancy_grid(0.0, cm.cost, cm.params.resolution, *cm.origin))
         self._deliberate([Event(0.0, "session_start", {"world": world.name, "seed": seed})])
+        for note in getattr(language, "notes", None) or []:
+            self.notice(note)
         self._record_json("/frame", {"t": 0.0, "frame": self.frame.value, "cause": self.policy.mode})
 
     # ---- plumbing -------------------------------------------------------
@@ -601,7 +603,13 @@ class Session:
         self._inputs.put_nowait(text)
 
     async def say(self, text: str) -> None:
-        """Submit and wait until the command layer has handled it."""
+        """Submit and wait until the command layer has handled it.
+
+        As fast as possible, it first waits for the language layers to finish
+        what they are saying, so the transcript keeps the order of events.
+        """
+        if not self.realtime:
+            await self._idle.wait()
         self.submit(text)
         await self._idle.wait()
 

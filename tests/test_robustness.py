@@ -202,7 +202,7 @@ def test_sigkill_while_recording_loses_at_most_about_a_second(tmp_path):
 def test_ctrl_c_finalizes_the_recording(tmp_path):
     out = tmp_path / "interrupted.mcap"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tui.cli", "script", "paper_bookstore", "--out", str(out)],
+        [sys.executable, "-m", "tui.cli", "script", "paper_bookstore", "--llm", "rules", "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

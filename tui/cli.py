@@ -344,7 +344,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="a scenario .toml, or the name of a shipped one (see scenarios/)")
     p.add_argument("--frame", help="intentional | teleological | mechanistic (aliases ok) | draw (from the seed)")
     p.add_argument("--seed", type=int)
-    p.add_argument("--llm", default="rules", help="language backend (default: rules)")
+    p.add_argument(
+        "--llm",
+        default="auto",
+        help="language backend: auto (default) | rules | embedded | gguf:PATH | openai:URL#MODEL",
+    )
     p.add_argument("--fast", action="store_true", help="as fast as possible instead of real time")
     p.add_argument("--out", help="record to this .mcap file")
     p.add_argument("--transcript", help="write the transcript (JSONL) here")
