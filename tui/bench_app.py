@@ -83,15 +83,20 @@ def _time_to_screen() -> float | None:
         subprocess.run(["tmux", "kill-session", "-t", name], capture_output=True)
 
 
-def bench_app(quick: bool = False, llm: str = "rules") -> list[Figure]:
-    """The app at real time: redraws/s, CPU share of one core, echo latency, start-up."""
-    m = asyncio.run(_drive_and_type(llm, 3.0 if quick else 8.0))
+def bench_app(quick: bool = False) -> list[Figure]:
+    """The app at real time: redraws/s and CPU (rules: model aside), echo latency while a model streams, start-up."""
+    from core.language.llm_engine import embedded_model_path, llama_cpp_available
+
+    seconds = 3.0 if quick else 8.0
+    plain = asyncio.run(_drive_and_type("rules", seconds))
+    model = "embedded" if llama_cpp_available() and embedded_model_path() else "rules"
+    streaming = asyncio.run(_drive_and_type(model, seconds)) if model != "rules" else plain
     figures = [
-        figure("app", "plan view redraws/s while driving", m["redraw_rate"], "Hz", ">= 15"),
-        figure("app", "app CPU at real time (share of one core)", 100 * m["cpu_share"], "%", "< 60"),
-        figure("app", "sim real-time factor inside the app", m["rtf"], "x"),
-        figure("app", f"keystroke-to-echo p50 ({llm})", m["echo_p50"], "ms"),
-        figure("app", f"keystroke-to-echo p95 ({llm})", m["echo_p95"], "ms", "< 50"),
+        figure("app", "plan view redraws/s while driving", plain["redraw_rate"], "Hz", ">= 15"),
+        figure("app", "app CPU at real time, model aside", 100 * plain["cpu_share"], "%", "< 60"),
+        figure("app", "sim real-time factor inside the app", plain["rtf"], "x"),
+        figure("app", f"keystroke-to-echo p50 while {model} narrates", streaming["echo_p50"], "ms"),
+        figure("app", f"keystroke-to-echo p95 while {model} narrates", streaming["echo_p95"], "ms", "< 50"),
     ]
     start = _time_to_screen()
     if start is not None:
