@@ -181,7 +181,7 @@ def test_tidy_keeps_two_sentences_and_drops_a_cut_tail():
 def test_narration_facts_carry_formatted_numbers_only():
     moving, _ = sample_snapshots(world("small_house"))[0]
     turn = narration_user_turn("answer_position", Frame.INTENTIONAL, moving, None)
-    assert f"({moving.pose.x:.2f}, {moving.pose.y:.2f})" in turn
+    assert f"( {moving.pose.x:.2f}, {moving.pose.y:.2f} )" in turn  # spaced: see prompts/llm.toml
     assert repr(moving.pose.x) not in turn  # never the raw float
 
 

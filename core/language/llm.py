@@ -486,7 +486,7 @@ MAX_CHARS = 320
 MIN_WORDS = 3
 _MARKUP = re.compile(r"[{}\[\]<>|`*#\\]|https?:|<\|")
 # The prompt's own structure said back: its headings, or a chat role label opening a sentence.
-_ROLE = re.compile(r"\b(SITUATION|FACTS)\b|(?:^|[.!?]\s+)(?i:user|assistant)\s*:")
+_ROLE = re.compile(r"\b(SITUATION|FACTS)\b|(?:^|[.!?]\s+)(?i:user|assistant|situation|facts)\s*:")
 _QUOTED = re.compile(r"“[^”]*”|\"[^\"]*\"")
 _SENTENCE_END = re.compile(r"[.!?][\"”')\]]*$")
 # "I don't know..." where the robot does know is a small model's confusion, not modesty.
@@ -503,6 +503,11 @@ _PAIR = re.compile(r"\(\s*([-+]?\d+(?:\.\d+)?)\s*,\s*([-+]?\d+(?:\.\d+)?)\s*\)")
 _POSE_CUES = ("i'm at", "i am at", "i'm currently at", "i am currently at", "i'm now at", "position is", "robot is at")
 _TARGET_CUES = ("it's at", "it is at")
 CUE_GAP = 3  # characters allowed between the cue and the "("
+# Claims the snapshot must back: an arrival only once NavigateToPose SUCCEEDED, motion only while it runs.
+_ARRIVAL = re.compile(r"\b(reached|arrived|accomplished|achieved|succeeded|made it)\b", re.IGNORECASE)
+_MOTION = re.compile(
+    r"\b(moving towards|heading to|heading towards|on my way|navigating to|remaining to)\b", re.IGNORECASE
+)
 # Situations whose line may list places (so naming a place other than the target is no error).
 LISTING_SITUATIONS = frozenset(
     {"answer_places", "answer_capability", "answer_greeting", "answer_other", "answer_unknown_place", "answer_identity"}
@@ -556,6 +561,17 @@ def _pair_problem(text: str, snapshot: Snapshot, targets: set[str]) -> str | Non
     return None
 
 
+_NEGATION = re.compile(r"\b(not|never|no longer|cannot)\b|n't\b", re.IGNORECASE)
+
+
+def _affirmed(pattern: re.Pattern[str], text: str) -> str | None:
+    """The first match of ``pattern`` not negated just before ("could not be achieved")."""
+    for m in pattern.finditer(text):
+        if not _NEGATION.search(text[max(0, m.start() - 16) : m.start()]):
+            return m.group(0)
+    return None
+
+
 def _target_names(snapshot: Snapshot, decision: Decision | None) -> set[str]:
     if snapshot.target is not None:
         return {snapshot.target.name, snapshot.target.id.replace("_", " ")}
@@ -573,7 +589,7 @@ def _example_names() -> frozenset[str]:
             if role != "user":
                 continue
             for line in content.splitlines():
-                m = re.match(r"(target|asked place|known places): (.*?)( at \(| \(|$)", line)
+                m = re.match(r"(target|asked place|known places): (.*?)(, x = | at \(| \(|$)", line)
                 if m:
                     names.update(n.strip() for n in m.group(2).split(",") if n.strip())
     return frozenset(names)
@@ -618,6 +634,14 @@ def _content_problem(
     pair = _pair_problem(text, snapshot, targets)
     if pair:
         return pair
+    arrived = snapshot.nav.status == "SUCCEEDED"
+    moving = snapshot.target is not None and snapshot.nav.status in ACTIVE_STATUSES
+    claim = _affirmed(_ARRIVAL, text)
+    if claim and not arrived:
+        return f"claims an arrival ({claim!r}) while the navigation is {snapshot.nav.status}"
+    claim = _affirmed(_MOTION, text)
+    if claim and (not moving or situation in ("stop", "stop_idle", "arrived")):
+        return f"claims motion ({claim!r}) while not moving"
     say = re.findall(r"[a-z']+", sit["say"].lower())
     spoken = " ".join(re.findall(r"[a-z']+", text.lower()))
     for i in range(len(say) - 4):
@@ -689,11 +713,15 @@ def tidy(text: str, finish: str) -> str:
     """The generation as it would be said: one line, no role label, two sentences, a cut-off tail dropped."""
     t = text.strip().split("\n", 1)[0].strip()
     t = re.sub(r"^(robot|assistant)\s*:\s*", "", t, flags=re.IGNORECASE)
+    t = re.sub(r"\(\s+", "(", re.sub(r"\s+\)", ")", t))  # the prompt's "( x, y )" said as "(x, y)"
     ends = sentence_ends(t)
     if len(ends) >= MAX_SENTENCES:
         t = t[: ends[MAX_SENTENCES - 1]]
-    elif not _SENTENCE_END.search(t) and ends:
-        t = t[: ends[-1]]  # a reply cut by max_tokens: keep its complete sentences
+    elif not _SENTENCE_END.search(t):
+        if finish == "length" and ends:
+            t = t[: ends[-1]]  # cut by max_tokens: keep the complete sentences
+        elif finish != "length" and re.search(r"[\w)%]$", t):
+            t += "."  # ended at a newline without its full stop: the sentence is complete
     return t.strip()
 
 
@@ -713,6 +741,9 @@ def narration_user_turn(situation: str, frame: Frame, snapshot: Snapshot, decisi
             lines.append(template.format_map(fields))
     facts = "\n".join(lines) if lines else "(none)"
     return f"SITUATION: {sit['say']}\nFACTS:\n{facts}"
+
+
+MIN_RETRY_S = 1.0  # a retry needs at least this much of the narration's budget
 
 
 class LLMNarrator:
@@ -758,13 +789,20 @@ class LLMNarrator:
         frame = Frame(frame)
         return narrator_prompt(frame).messages(narration_user_turn(situation, frame, snapshot, decision))
 
-    def lead(self, situation: str, frame: Frame | str, active: bool = False) -> str:
+    def lead(
+        self, situation: str, frame: Frame | str, active: bool = False, fields: Mapping[str, str] | None = None
+    ) -> str:
         """The words the reply starts with (``prompts/llm.toml`` [leads]); empty for a server."""
         if not getattr(self.engine, "supports_prefill", False):
             return ""
         leads = llm_settings().get("leads", {}).get(Frame(frame).value, {})
         state = "active" if active else "idle"
-        return str(leads.get(f"{situation}_{state}", leads.get(situation, "")))
+        lead = str(leads.get(f"{situation}_{state}", leads.get(situation, "")))
+        if fields is not None and _PLACEHOLDER.search(lead):
+            if not set(_PLACEHOLDER.findall(lead)) <= fields.keys():
+                return ""
+            lead = lead.format_map(fields)
+        return lead
 
     def warm(self, frame: Frame | str, snapshot: Snapshot) -> None:
         """Evaluate the frame's prompt prefix in the background (an in-process model), so the first line is fast."""
@@ -817,9 +855,15 @@ class LLMNarrator:
         if _cold(self.engine, messages, self.wait_cold, self.notices, self.label):
             return replace(fallback, source="fallback", rejected=(("", "warming up (its prompt is being evaluated)"),))
         active = snapshot.target is not None and snapshot.nav.status in ACTIVE_STATUSES
-        lead = self.lead(situation, frame, active)
+        lead = self.lead(situation, frame, active, snapshot_fields(snapshot, decision, random.Random(0)))
         rejected: list[tuple[str, str]] = []
+        # ``timeout`` bounds the whole narration, retry included: the session waits for one line.
+        end = time.monotonic() + self.timeout
         for attempt in range(1 + self.retries):
+            left = end - time.monotonic()
+            if attempt and left < MIN_RETRY_S:
+                rejected.append(("", f"no time left for a retry ({left:.1f} s)"))
+                break
             if attempt and on_reset is not None:
                 on_reset()
             if lead and on_token is not None:
@@ -831,7 +875,7 @@ class LLMNarrator:
                 temperature=self.temperatures[min(attempt, len(self.temperatures) - 1)],
                 stop=self.STOP,
                 on_token=sink,
-                timeout=self.timeout,
+                timeout=max(0.1, left),
                 first_token_timeout=self.first_token_timeout,
                 # The facts' digits are in the recent context: a repeat penalty would push the
                 # model away from copying them.
