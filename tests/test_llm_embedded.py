@@ -282,6 +282,19 @@ def test_the_model_alone_decides_validly_and_its_accuracy_is_measured(backend):
 
 @needs_model
 @pytest.mark.slow
+def test_the_grammar_path_gives_schema_valid_decisions(backend):
+    # The generic path (a servers' JSON schema, or a GBNF grammar in-process), next to the
+    # default choice among the schema's instances.
+    w = world("small_house")
+    grammar = LLMInterpreter(backend.engines[0], mode="llm", timeout=120.0, constrain="grammar", wait_cold=True)
+    for words in ("Go to the sofa.", "Where are you?"):
+        d = grammar.interpret(words, w, None, random.Random(0))
+        assert d.reason.startswith("llm") and _valid(d, w.waypoint_ids), d
+        assert json.loads(grammar.last.text)["action"] == d.action
+
+
+@needs_model
+@pytest.mark.slow
 def test_combined_never_does_worse_than_the_rules_on_world_knowledge(backend):
     rules_right, total, _ = grounding(RulesInterpreter(), HELD_OUT)
     right, _, _ = grounding(backend.interpreter, HELD_OUT)

@@ -59,6 +59,7 @@ class Backend:
     notices: Any = field(default=None, repr=False)  # llm.Notices: what went wrong since the last pop
 
     def describe(self) -> str:
+        """The backend as a session shows it: name, and the model when there is one."""
         return self.name if not self.model else f"{self.name} ({self.model})"
 
     def pop_notices(self) -> list[str]:

@@ -94,16 +94,19 @@ class Notices:
         self._failing: set[str] = set()
 
     def add(self, message: str) -> None:
+        """Queue a notice."""
         with self._lock:
             self._items.append(message)
 
     def failure(self, key: str, message: str) -> None:
+        """Queue ``message`` unless ``key`` is already failing."""
         with self._lock:
             if key not in self._failing:
                 self._failing.add(key)
                 self._items.append(message)
 
     def success(self, key: str, message: str) -> None:
+        """Queue ``message`` if ``key`` was failing (it recovered)."""
         with self._lock:
             if key in self._failing:
                 self._failing.discard(key)
@@ -917,7 +920,6 @@ class _Sink:
         self.text = lead
         self.aborted = ""
         self.enough = False
-        self.started = time.monotonic()
 
     def __call__(self, piece: str) -> bool:
         self.text += piece

@@ -54,10 +54,12 @@ class Generation:
 
     @property
     def ok(self) -> bool:
+        """The model answered (no timeout, cancel or failure)."""
         return not self.error
 
     @property
     def canceled(self) -> bool:
+        """The call was canceled (a new command superseded it)."""
         return self.finish == "canceled"
 
 
@@ -76,6 +78,7 @@ class Choice:
 
     @property
     def ok(self) -> bool:
+        """The model chose (no timeout, cancel or failure)."""
         return not self.error
 
 
@@ -517,56 +520,6 @@ class LocalEngine:
             return Choice(error="canceled", total_s=time.monotonic() - t0)
         return job.result
 
-    def score(self, messages: Messages, options: Sequence[str], *, timeout: float = 10.0) -> list[float] | None:
-        """The log-probability of every option as the whole reply, renormalised over the options.
-
-        Every branch of the options' token trie is evaluated (more calls than
-        :meth:`choose`); None on timeout, cancel or error.
-        """
-        if not options:
-            return []
-
-        def run(job: _Job) -> list[float] | None:
-            import numpy as np
-
-            llama = self.llama
-            prompt = self._prompt_tokens(messages)
-            seqs = [llama.tokenize(o.encode("utf-8"), add_bos=False, special=False) for o in options]
-            out = [0.0] * len(seqs)
-            eos = llama.token_eos()
-            # Depth-first over the trie: (path, options below it).
-            stack: list[tuple[list[int], list[int]]] = [([], list(range(len(seqs))))]
-            while stack:
-                if job.stopped():
-                    return None
-                path, group = stack.pop()
-                depth = len(path)
-                ended = [i for i in group if len(seqs[i]) == depth]
-                alive = [i for i in group if len(seqs[i]) > depth]
-                nxt = sorted({seqs[i][depth] for i in alive})
-                if len(group) == 1 or (not ended and len(nxt) == 1):
-                    if alive and len(group) > 1:
-                        stack.append(([*path, nxt[0]], alive))
-                    continue
-                logits = self._logits_after(prompt + path)
-                ids = nxt + ([eos] if ended else [])
-                vals = np.array([logits[t] for t in ids], dtype=np.float64)
-                logp = vals - vals.max() - np.log(np.exp(vals - vals.max()).sum())
-                for t, lp in zip(ids, logp, strict=True):
-                    members = (
-                        ended if t == eos and ended and t not in nxt else [i for i in alive if seqs[i][depth] == t]
-                    )
-                    for i in members:
-                        out[i] += float(lp)
-                    if t != eos or t in nxt:
-                        stack.append(([*path, t], members))
-            return out
-
-        job, finished = self._submit(run, timeout)
-        if not finished or isinstance(job.result, BaseException):
-            return None
-        return job.result
-
     def _logits_after(self, tokens: list[int]) -> Any:
         """The next-token logits after ``tokens``, evaluating only what the KV cache lacks."""
         import numpy as np
@@ -585,12 +538,6 @@ class LocalEngine:
             llama.n_tokens = common
         llama.eval(tokens[common:])
         return np.ctypeslib.as_array(llama._ctx.get_logits(), shape=(llama.n_vocab(),)).copy()
-
-    def compile_grammar(self, schema: dict[str, Any]) -> Any:
-        """A reusable ``LlamaGrammar`` for ``schema`` (compiling costs milliseconds per call)."""
-        from llama_cpp import LlamaGrammar
-
-        return LlamaGrammar.from_json_schema(json.dumps(schema), verbose=False)
 
     def compile_gbnf(self, gbnf: str) -> Any:
         """A reusable ``LlamaGrammar`` from GBNF text."""
@@ -663,6 +610,7 @@ class ServerEngine:
     # -- health
     @property
     def down(self) -> bool:
+        """Whether the circuit breaker is open (calls fail at once until the back-off passes)."""
         return time.monotonic() < self._down_until
 
     def _failed(self, reason: str) -> None:
@@ -938,6 +886,7 @@ class ServerEngine:
                     conn.sock.shutdown(socket.SHUT_RDWR)
 
     def close(self) -> None:
+        """Abort what is in flight (a server has nothing else to free)."""
         self.cancel()
 
 
