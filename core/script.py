@@ -15,6 +15,8 @@ from core.scenario import Scenario
 from core.session import Session, SessionCore
 from core.world import load_world
 
+FAST_TIMEOUT = 60.0  # s a model call may take in a fast scripted run
+
 
 @dataclass
 class ScriptResult:
@@ -128,7 +130,15 @@ def run_script(
     transcript: str | Path | None = None,
 ) -> ScriptResult:
     """Run a scenario headless and return its transcript."""
-    backend = make_backend(llm)
+    if fast:
+        # As fast as possible the sim waits for the model anyway: let it take the
+        # time a cold prompt needs instead of falling back to the rules.
+        backend = make_backend(llm, decision_timeout=FAST_TIMEOUT, narration_timeout=FAST_TIMEOUT)
+        for layer in (backend.interpreter, backend.narrator):
+            if hasattr(layer, "wait_cold"):
+                layer.wait_cold = True
+    else:
+        backend = make_backend(llm)
     seed = scenario.seed if seed is None else seed
     seed = 0 if seed is None else seed
     frame = frame or scenario.frame or "intentional"
@@ -139,6 +149,8 @@ def run_script(
 
     async def main() -> list[int]:
         session = Session(core, realtime=not fast)
+        if fast:
+            session.decision_timeout = session.narration_timeout = FAST_TIMEOUT + 5
         session.start()
         try:
             return await play(session, scenario)

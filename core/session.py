@@ -143,7 +143,8 @@ class SessionCore:
         # The language backend object (core.language.backends.Backend), when there is one.
         self.language = language
         self.backend_blocking = bool(getattr(language, "blocking", False))
-        self.backend_cancel = getattr(language, "cancel", None)
+        # A new command cancels the narration in progress, not a decision (one model serves both).
+        self.backend_cancel = getattr(language, "cancel_narration", None) or getattr(language, "cancel", None)
         self.policy = FramePolicy(frame, seed)
         self.robot = robot or Robot(world, RobotConfig(seed=seed))
         self.agent = Agent(world, self.policy.initial)
@@ -430,9 +431,22 @@ class SessionCore:
         self.publish_utterance(utt, request.snapshot)
         return utt
 
-    def narrate(self, request: NarrationRequest, on_token: Callable[[str], None] | None = None) -> Utterance:
-        """Run the narrator on a frozen request (may be called from a worker thread)."""
-        kwargs = {"on_token": on_token} if on_token is not None else {}
+    def narrate(
+        self,
+        request: NarrationRequest,
+        on_token: Callable[[str], None] | None = None,
+        on_reset: Callable[[], None] | None = None,
+    ) -> Utterance:
+        """Run the narrator on a frozen request (may be called from a worker thread).
+
+        ``on_token`` sees the text as it streams; ``on_reset`` says a streamed
+        attempt was refused by the guard and a retry follows.
+        """
+        kwargs: dict[str, Any] = {}
+        if on_token is not None:
+            kwargs["on_token"] = on_token
+        if on_reset is not None:
+            kwargs["on_reset"] = on_reset
         return self.narrator.narrate(
             request.situation, request.frame, request.snapshot, request.decision, self.narration_rng, **kwargs
         )
@@ -580,6 +594,11 @@ class Session:
         if self.blocking:
             # A model narrates off the event loop; the sim loop never waits for it in real time.
             self.core.narration_handler = self._enqueue_narration
+            warm = getattr(self.core.language, "warm", None)
+            if warm is not None:
+                # Evaluate the prompts in the background: until then the rules answer, with a notice.
+                with contextlib.suppress(Exception):
+                    warm(self.core.world, self.core.frame, self.core.snapshot())
             self._tasks.append(asyncio.create_task(self._narration_loop(), name="narration"))
 
     async def stop(self) -> None:
@@ -706,8 +725,13 @@ class Session:
             def on_token(token: str, frame: str = frame, t: float = t) -> None:
                 loop.call_soon_threadsafe(core._emit, SessionEvent("token", t, {"frame": frame, "token": token}))
 
+            def on_reset(frame: str = frame, t: float = t) -> None:
+                loop.call_soon_threadsafe(core._emit, SessionEvent("token_reset", t, {"frame": frame}))
+
             try:
-                utt = await asyncio.wait_for(asyncio.to_thread(core.narrate, request, on_token), self.narration_timeout)
+                utt = await asyncio.wait_for(
+                    asyncio.to_thread(core.narrate, request, on_token, on_reset), self.narration_timeout
+                )
             except Exception as exc:
                 core.notice(f"narration failed ({exc or type(exc).__name__}); using the rules narrator")
                 utt = None

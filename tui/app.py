@@ -211,6 +211,8 @@ class MentalistApp(App):
             chat.add_notice(f"frame: {event.data['frame']} (applies from the next utterance)")
         elif event.kind == "token":
             chat.stream_token(event.data["frame"], event.data["token"])
+        elif event.kind == "token_reset":
+            chat.reset_stream()
 
     # ---- input ----------------------------------------------------------
     def on_chat_pane_submitted(self, message: ChatPane.Submitted) -> None:

@@ -134,5 +134,11 @@ class ChatPane(Vertical):
         else:
             self.add_robot(str(line.get("frame", "")), str(line.get("text", "")), str(line.get("source", "")))
 
+    def reset_stream(self) -> None:
+        """The streamed attempt was refused: start the turn again from nothing."""
+        if self._streaming is not None:
+            self._stream_text = ""
+            self._streaming.update(Text("…", style="dim"))
+
     def add_notice(self, text: str) -> None:
         self._append(ChatLine(Text(f"! {text}"), classes="notice"))
