@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import pytest
 
@@ -17,3 +18,18 @@ def world(name: str) -> World:
 @pytest.fixture(params=["bookstore", "small_house"])
 def any_world(request) -> World:
     return world(request.param)
+
+
+def record(path: Path, steps: list[dict], flush: float | None = None) -> Path:
+    """A real scripted session in the small house (rules backend), recorded to ``path``."""
+    from core.recording import Recorder
+    from core.scenario import parse_scenario
+    from core.script import run_script
+
+    scenario = parse_scenario({"world": "small_house", "seed": 0, "frame": "intentional", "steps": steps}, "test")
+    with pytest.MonkeyPatch.context() as mp:
+        if flush is not None:  # many small chunks, so that a cut file keeps a readable prefix
+            mp.setattr(Recorder.__init__, "__kwdefaults__", {"flush_interval": flush})
+        result = run_script(scenario, fast=True, out=path)
+    assert result.recording_error is None
+    return path

@@ -15,6 +15,8 @@ from core.export import CUE_MAX, cues, export, find_tasks, srt, vtt
 from core.recording import RecordingError
 from core.renarrate import sha256_file
 
+from .conftest import record
+
 FPS = 10
 SIZE = (320, 240)  # small videos keep the tests quick; the benchmark does 640x480
 FRAMES = ("intentional", "teleological", "mechanistic")
@@ -30,21 +32,6 @@ STEPS = [
     {"say": "Stop"},
     {"wait": 1.0},
 ]
-
-
-def record(path: Path, steps: list[dict], flush: float | None = None) -> Path:
-    """A real scripted session in the small house (rules backend), recorded to ``path``."""
-    from core.recording import Recorder
-    from core.scenario import parse_scenario
-    from core.script import run_script
-
-    scenario = parse_scenario({"world": "small_house", "seed": 0, "frame": "intentional", "steps": steps}, "test")
-    with pytest.MonkeyPatch.context() as mp:
-        if flush is not None:  # many small chunks, so that a cut file keeps a readable prefix
-            mp.setattr(Recorder.__init__, "__kwdefaults__", {"flush_interval": flush})
-        result = run_script(scenario, fast=True, out=path)
-    assert result.recording_error is None
-    return path
 
 
 @pytest.fixture(scope="module")

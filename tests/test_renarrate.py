@@ -14,23 +14,10 @@ from core.language.backends import BackendError
 from core.recording import RecordingError, inspect, read_messages, read_metadata
 from core.renarrate import decision_from_dict, renarrate, sha256_file
 
+from .conftest import record
+
 # Topics whose messages re-narration must leave untouched, byte for byte.
 BEHAVIOUR = {"/ground_truth", "/odom", "/tf", "/cmd_vel", "/scan", "/map", "/plan"}
-
-
-def record(path: Path, steps: list[dict], flush: float | None = None) -> Path:
-    """A real scripted session in the small house (rules backend), recorded to ``path``."""
-    from core.recording import Recorder
-    from core.scenario import parse_scenario
-    from core.script import run_script
-
-    scenario = parse_scenario({"world": "small_house", "seed": 0, "frame": "intentional", "steps": steps}, "test")
-    with pytest.MonkeyPatch.context() as mp:
-        if flush is not None:  # many small chunks, so that a cut file keeps a readable prefix
-            mp.setattr(Recorder.__init__, "__kwdefaults__", {"flush_interval": flush})
-        result = run_script(scenario, fast=True, out=path)
-    assert result.recording_error is None
-    return path
 
 
 STEPS = [
