@@ -193,6 +193,9 @@ class Navigator:
             self.last_plan_ms = (time.perf_counter() - t0) * 1e3
             self._finish(now, GoalStatus.ABORTED, exc.code, str(exc))
             return False
+        except Exception as exc:  # a planner fault must not leave a goal hanging
+            self._finish(now, GoalStatus.ABORTED, "PLANNER_ERROR", f"planner error: {exc}")
+            return False
         self.last_plan_ms = (time.perf_counter() - t0) * 1e3
         self.plan = plan
         self.controller.set_plan(plan.poses, self.goal.pose.yaw)

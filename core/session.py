@@ -383,6 +383,8 @@ class SessionCore:
             goal = robot.goto(self.world.waypoint(action.target))
             # A goal that fails at once (occupied, off the map, no path) is "rejected".
             if goal.status == GoalStatus.ABORTED:
+                if goal.error_code == "PLANNER_ERROR":
+                    self.notice(goal.error_msg, level="error")
                 self._nav_events = [e for e in self._nav_events if e.kind not in ("aborted", "accepted")]
                 self._deliberate(
                     [Event(self.time, "goal_rejected", {"target": action.target, "error": goal.error_msg})]

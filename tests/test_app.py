@@ -131,9 +131,12 @@ async def test_a_failing_task_shows_a_notice_and_the_session_goes_on(tmp_path):
         await pilot.pause(0.5)
         chat = app.query_one(ChatPane)
         assert any("planner fell over" in str(line.render()) for line in chat.lines)
-        app.session.core.robot.navigator.planner.plan = original
+        nav = app.session.core.robot.navigator
+        assert nav.goal.status.name == "ABORTED" and nav.goal.error_code == "PLANNER_ERROR"
+        nav.planner.plan = original
         await _type(pilot, "Go to cash.")
-        await _wait_for(pilot, lambda: app.session.core.robot.navigator.active)
+        # The session went on: a new goal runs (or, at 25x, has already arrived).
+        await _wait_for(pilot, lambda: nav.goal.goal_id == 2 and nav.goal.status.name in ("EXECUTING", "SUCCEEDED"))
 
 
 def test_main_screen_snapshot(snap_compare):

@@ -289,6 +289,12 @@ class MentalistApp(App):
                 pose.x, pose.y, pose.yaw, list(path), list(self._trail), hits, nav.goal.label if nav.goal else None
             )
         )
+
+    def _refresh_tables(self) -> None:
+        # The tables and the status bar change slowly to the eye: 4 Hz keeps the CPU for the map.
+        agent = self.session.core.agent
+        self.query_one(BDITables).show(agent.beliefs.all(), tuple(agent.desires), agent.intention)
+        core = self.session.core
         snap = core.snapshot()
         self.query_one(StatusBar).show(
             world=self.world.name,
@@ -300,10 +306,6 @@ class MentalistApp(App):
             backend=core.backend,
             recording=self.recording.name if self.recording and core.recorder and not core.recorder.error else None,
         )
-
-    def _refresh_tables(self) -> None:
-        agent = self.session.core.agent
-        self.query_one(BDITables).show(agent.beliefs.all(), tuple(agent.desires), agent.intention)
 
     def _refresh_camera(self) -> None:
         camera = self.query_one(CameraView)

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
-from rich.text import Text
+from rich.segment import Segment
+from rich.style import Style
+from textual.geometry import Region
+from textual.strip import Strip
 from textual.widget import Widget
 
 from core.world import World
@@ -54,17 +58,15 @@ class PlanView(Widget):
         self.show_lidar = show_lidar
         self._base: list[list[tuple[str, str]]] | None = None
         self._base_size = (0, 0)
+        self._rows: list[list[tuple[str, str]]] = []
+        self._strips: dict[int, Strip] = {}
         self.redraws = 0
 
     def set_world(self, world: World) -> None:
         self.world = world
         self._base = None
+        self._rows = []
         self.state = PlanState(world.spawn.x, world.spawn.y, world.spawn.yaw)
-        self.refresh()
-
-    def update_state(self, state: PlanState) -> None:
-        """Show this state at the next repaint (older states are simply replaced)."""
-        self.state = state
         self.refresh()
 
     # ---- geometry --------------------------------------------------------
@@ -121,10 +123,7 @@ class PlanView(Widget):
                         grid[r][cc] = (ch, "cyan")
         return grid
 
-    def render(self) -> Text:
-        width, height = self.size.width, self.size.height
-        if width <= 0 or height <= 0:
-            return Text("")
+    def _compose_grid(self, width: int, height: int) -> list[list[tuple[str, str]]]:
         if self._base is None or self._base_size != (width, height):
             self._base = self._build_base(width, height)
             self._base_size = (width, height)
@@ -145,17 +144,54 @@ class PlanView(Widget):
                 put(x, y, "+", "red", over_furniture=True)
         sector = int(((s.yaw % (2 * math.pi)) + math.pi / 8) // (math.pi / 4)) % 8
         put(s.x, s.y, ARROWS[sector], "bold black on yellow", over_furniture=True)
-        text = Text(no_wrap=True, overflow="crop")
-        for r, row in enumerate(grid):
-            # Append runs of one style at a time: far fewer spans than one per cell.
-            run, run_style = [], row[0][1]
-            for ch, style in row:
-                if style != run_style:
-                    text.append("".join(run), run_style or None)
-                    run, run_style = [], style
-                run.append(ch)
-            text.append("".join(run), run_style or None)
-            if r < height - 1:
-                text.append("\n")
+        return grid
+
+    def update_state(self, state: PlanState) -> None:
+        """Show this state at the next repaint (older states are simply replaced).
+
+        Only the rows that changed are refreshed: the robot moves across a row
+        or two per frame, so the terminal redraws a few lines, not the map.
+        """
+        self.state = state
+        width, height = self.size.width, self.size.height
+        if width <= 0 or height <= 0:
+            return
+        grid = self._compose_grid(width, height)
+        old = self._rows
+        if len(old) != height or (old and len(old[0]) != width):
+            self._rows = grid
+            self._strips = {}
+            self.refresh()
+        else:
+            for r, row in enumerate(grid):
+                if row != old[r]:
+                    self._strips.pop(r, None)
+                    self.refresh(Region(0, r, width, 1))
+            self._rows = grid
         self.redraws += 1
-        return text
+
+    def render_line(self, y: int) -> Strip:
+        width, height = self.size.width, self.size.height
+        if len(self._rows) != height or not self._rows or len(self._rows[0]) != width:
+            self._rows = self._compose_grid(width, height) if width > 0 and height > 0 else []
+            self._strips = {}
+        if y >= len(self._rows):
+            return Strip.blank(width)
+        strip = self._strips.get(y)
+        if strip is None:
+            segments, run, run_style = [], [], None
+            for ch, style in self._rows[y]:
+                if style != run_style and run:
+                    segments.append(Segment("".join(run), _style(run_style)))
+                    run = []
+                run_style = style
+                run.append(ch)
+            if run:
+                segments.append(Segment("".join(run), _style(run_style)))
+            strip = self._strips[y] = Strip(segments, width)
+        return strip
+
+
+@functools.cache
+def _style(name: str | None) -> Style | None:
+    return Style.parse(name) if name else None
