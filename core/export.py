@@ -584,13 +584,7 @@ def export(
     total_s = time.perf_counter() - t_start
     n_frames = sum(len(t) for _, t, _ in plans)
     manifest = {
-        "format": FORMAT,
-        "source": source,
-        "world": meta.get("world", ""),
-        "seed": meta.get("seed", ""),
-        "scenario": meta.get("scenario", ""),
-        "recorded_frame": meta.get("frame", ""),
-        "language": _language(meta),
+        **_manifest_header(source, meta),
         "frames": [f.value for f in want],
         "narration": narration,
         "fps": fps,
@@ -634,6 +628,19 @@ def _top_level(manifest: dict[str, Any]) -> dict[str, Any]:
         for e in manifest["tasks"]
     ]
     return top
+
+
+def _manifest_header(source: Any, meta: dict[str, str]) -> dict[str, Any]:
+    """What every manifest (the top level's and each task's) says about the recording."""
+    return {
+        "format": FORMAT,
+        "source": source,
+        "world": meta.get("world", ""),
+        "seed": meta.get("seed", ""),
+        "scenario": meta.get("scenario", ""),
+        "recorded_frame": meta.get("frame", ""),
+        "language": _language(meta),
+    }
 
 
 def _language(meta: dict[str, str]) -> dict[str, str]:
@@ -746,13 +753,7 @@ def _write_task(
         "duration": duration,
     }
     manifest = {
-        "format": FORMAT,
-        "source": source,
-        "world": meta.get("world", ""),
-        "seed": meta.get("seed", ""),
-        "scenario": meta.get("scenario", ""),
-        "recorded_frame": meta.get("frame", ""),
-        "language": _language(meta),
+        **_manifest_header(source, meta),
         "task": {
             "index": task.index,
             "command": task.command,
