@@ -30,6 +30,9 @@ class StatusBar(Static):
             else Text(" not recording ", style="dim")
         )
         nav_text = nav if nav in ("IDLE",) else f"{nav} {distance:.2f} m, ETA {eta:.0f} s"
+        if "(" in backend and "/" in backend:  # "embedded (/long/path/model.gguf)": the file name is enough
+            name, _, model = backend.partition(" (")
+            backend = f"{name} ({model.rstrip(')').rsplit('/', 1)[-1]})"
         self.update(
             Text.assemble(
                 (f"{mode} ", "bold"),
