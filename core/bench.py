@@ -34,7 +34,7 @@ class Figure:
 
     def row(self) -> str:
         verdict = "" if self.ok is None else ("ok" if self.ok else "MISSED")
-        return f"{self.group:<10} {self.name:<42} {self.value:>12.3f} {self.unit:<8} {self.target:<10} {verdict}"
+        return f"{self.group:<10} {self.name:<48} {self.value:>12.3f} {self.unit:<8} {self.target:<10} {verdict}"
 
 
 def _check(value: float, target: str) -> bool | None:

@@ -164,6 +164,12 @@ def narration_cases(world: World, situations: Sequence[str] = NARRATION_SITUATIO
     return cases
 
 
+def _quantile(values: Sequence[float], q: float) -> float:
+    """The ``q`` quantile of ``values`` (nearest rank)."""
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, max(0, round(q * len(ordered)) - 1))]
+
+
 def _rss_mb() -> float:
     with contextlib.suppress(OSError, ValueError, IndexError), open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
@@ -233,25 +239,39 @@ def _bench(backend: Any, quick: bool, rss0: float) -> list[Figure]:
 
     # -- narration: acceptance per frame, first token, decode speed
     narrator = backend.narrator
-    first, rates = [], []
+    unforeseen, anticipated, rates = [], [], []
     worlds = [bookstore] if quick else [bookstore, load_world("small_house")]
     situations = NARRATION_SITUATIONS[:6] if quick else NARRATION_SITUATIONS
     for frame in Frame:
         accepted = total = 0
+        cold = True  # the frame's first line evaluates the frame prompt: not a first-token case
         for world in worlds:
             for sit, snap, decision in narration_cases(world, situations, pairs=1 if quick else 2):
+                if sit == "arrived":
+                    # As a session does while the robot drives there (Session._narration_loop).
+                    narrator.anticipate(sit, frame, snap)
+                    engine.wait_idle()
                 utt = narrator.narrate(sit, frame, snap, decision, random.Random(total))
                 total += 1
                 accepted += utt.source == "llm"
+                # The first attempt only: a retry finds its prompt evaluated already.
+                gen = narrator.last[0] if narrator.last else None
+                if gen is not None and gen.first_token_s is not None and gen.tokens > 1 and not cold:
+                    (anticipated if sit == "arrived" else unforeseen).append(gen.first_token_s)
+                cold = False
                 for gen in narrator.last:
-                    if gen.first_token_s is not None and gen.tokens > 1:
-                        first.append(gen.first_token_s)
-                        if gen.total_s > gen.first_token_s:
-                            rates.append((gen.tokens - 1) / (gen.total_s - gen.first_token_s))
+                    if gen.first_token_s is not None and gen.tokens > 1 and gen.total_s > gen.first_token_s:
+                        rates.append((gen.tokens - 1) / (gen.total_s - gen.first_token_s))
         figs.append(figure(g, f"guard acceptance, {frame.value}", accepted / max(1, total), "ratio"))
+    first = unforeseen + anticipated
     if first:
-        # The first line of each frame evaluates the frame prompt cold: the median is the warm case.
-        figs.append(figure(g, "narration first token (median)", statistics.median(first), "s", "< 0.6"))
+        figs += [
+            figure(g, "narration first token (median)", statistics.median(first), "s", "< 0.6"),
+            figure(g, "narration first token (p90)", _quantile(first, 0.9), "s"),
+        ]
+    for label, values in (("questions", unforeseen), ("arrival anticipated", anticipated)):
+        if values:
+            figs.append(figure(g, f"first token, {label} (median)", statistics.median(values), "s"))
     if rates:
         figs.append(figure(g, "narration decode speed (median)", statistics.median(rates), "tok/s"))
     figs.append(figure(g, "peak RSS (process)", _peak_rss_mb(), "MB", "< 600"))
@@ -270,7 +290,15 @@ def _overhead(engine: Any, narrator: Any, world: World, reps: int) -> Figure:
 
     moving, _ = sample_snapshots(world)[0]
     messages = narrator.messages("answer_state", Frame.INTENTIONAL, moving)
-    raw = Llama(model_path=str(engine.path), n_ctx=2048, n_threads=engine.n_threads, verbose=False)
+    raw = Llama(
+        model_path=str(engine.path),
+        n_ctx=2048,
+        n_threads=engine.n_threads,
+        n_threads_batch=engine.n_threads_batch,
+        n_batch=128,
+        n_ubatch=128,
+        verbose=False,
+    )
     try:
         prompt = raw.tokenize(engine._format(messages).encode("utf-8"), add_bos=False, special=True)
         params = {"max_tokens": 40, "temperature": 0.0, "repeat_penalty": 1.0, "stop": list(narrator.STOP)}

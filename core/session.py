@@ -101,6 +101,7 @@ class NarrationRequest:
     frame: Frame
     snapshot: Snapshot
     decision: Decision | None = None
+    created: float = field(default_factory=time.monotonic, compare=False)  # wall clock, for latencies
 
 
 class FramePolicy:
@@ -472,6 +473,12 @@ class SessionCore:
         """Log a robot line to the transcript and the recording, and show it."""
         if utt.rejected:
             extra = {**(extra or {}), "rejected": [{"text": t, "reason": r} for t, r in utt.rejected]}
+        if utt.line_s is not None:
+            # How long the user waited (wall clock): a confound a study may need to control.
+            latency = {"line_s": round(utt.line_s, 3)}
+            if utt.first_token_s is not None:
+                latency["first_token_s"] = round(utt.first_token_s, 3)
+            extra = {**(extra or {}), "latency": {**latency, **(extra or {}).get("latency", {})}}
         line = {
             "t": snap.t,
             "role": "robot",
@@ -501,7 +508,20 @@ class SessionCore:
             self._deliberate([Event(self.time, "frame_changed", {"frame": new.value, "cause": cause})])
             self._record_json("/frame", {"t": self.time, "frame": new.value, "cause": cause})
             self._emit(SessionEvent("frame", self.time, {"frame": new.value, "cause": cause}))
+            self.anticipate()
         return new
+
+    def anticipate(self) -> None:
+        """While a goal is active, let a model backend start on the arrival line in the background.
+
+        Only for a session whose narrations run off the loop (a model); the rules have
+        nothing to prepare. Called after each line is said and at a frame switch.
+        """
+        fn = getattr(self.language, "anticipate", None)
+        if fn is None or self.narration_handler is None or not self.robot.navigator.active:
+            return
+        with contextlib.suppress(Exception):
+            fn("arrived", self.frame, self.snapshot())
 
     def attach_recorder(self, recorder: RecorderLike) -> None:
         """Start recording now (the map and the current frame are written first)."""
@@ -730,6 +750,7 @@ class Session:
             def on_reset(frame: str = frame, t: float = t) -> None:
                 loop.call_soon_threadsafe(core._emit, SessionEvent("token_reset", t, {"frame": frame}))
 
+            started = time.monotonic()
             try:
                 utt = await asyncio.wait_for(
                     asyncio.to_thread(core.narrate, request, on_token, on_reset), self.narration_timeout
@@ -740,9 +761,14 @@ class Session:
             try:
                 if utt is None:
                     utt = core.fallback_narrate(request)
-                core.publish_utterance(utt, request.snapshot)
+                # Time in the queue (behind another line) is part of what the user waits.
+                core.publish_utterance(
+                    utt, request.snapshot, {"latency": {"queued_s": round(started - request.created, 3)}}
+                )
                 for text in core.pop_backend_notices():
                     core.notice(text)
+                if self._narrations.empty():
+                    core.anticipate()
             finally:
                 self._busy -= 1
                 if self._busy == 0:

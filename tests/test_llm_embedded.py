@@ -7,7 +7,9 @@ asserted at what was measured minus a margin.
 
 from __future__ import annotations
 
+import asyncio
 import json
+import os
 import random
 import threading
 import time
@@ -28,12 +30,19 @@ from core.language.llm import (
     guard,
     is_canceled,
     llm_settings,
+    narration_head,
     narration_user_turn,
     narrator_prompt,
     parse_decision,
     tidy,
 )
-from core.language.llm_engine import LocalEngine, embedded_model_path, llama_cpp_available
+from core.language.llm_engine import (
+    LocalEngine,
+    default_batch_threads,
+    default_threads,
+    embedded_model_path,
+    llama_cpp_available,
+)
 from core.language.model import QUERIES, SITUATIONS, Decision, Frame
 from core.language.narrator import RulesNarrator
 from core.language.rules import RulesInterpreter
@@ -176,6 +185,18 @@ def test_tidy_keeps_two_sentences_and_drops_a_cut_tail():
     )
     assert tidy("I believe I'm here. I think I'm at (1.0", "length") == "I believe I'm here."
     assert tidy("ROBOT: I believe so.\nUSER: hi", "stop") == "I believe so."
+
+
+def test_the_head_of_an_arrival_is_what_stays_true_while_driving():
+    w = world("bookstore")
+    for moving, arrived in sample_snapshots(w):
+        for frame in Frame:
+            head = narration_head("arrived", frame, moving)
+            turn = narration_user_turn("arrived", frame, arrived, None)
+            assert turn.startswith(head), (head, turn)  # what was evaluated while driving still holds
+            assert moving.target is not None and moving.target.name in head
+            assert "position" not in head and "odometry" not in head and "confidence" not in head
+            assert len(head) < len(turn)
 
 
 def test_narration_facts_carry_formatted_numbers_only():
@@ -422,3 +443,95 @@ def test_a_cold_prompt_falls_back_and_warms_in_the_background():
         assert not any("warming" in why for _, why in utt.rejected)
     finally:
         engine.close()
+
+
+@needs_model
+def test_prompts_are_evaluated_on_every_core_and_decoding_on_half(backend):
+    engine = backend.narrator.engine
+    assert engine.n_threads == default_threads()
+    assert engine.n_threads_batch == max(default_threads(), default_batch_threads())
+    # Set before llama.cpp's OpenMP runtime loaded: waiting threads sleep instead of spinning.
+    assert os.environ.get("OMP_WAIT_POLICY", "").upper() == "PASSIVE"
+
+
+@needs_model
+@pytest.mark.slow
+def test_an_anticipated_arrival_evaluates_only_its_last_facts(backend):
+    narrator, engine = backend.narrator, backend.narrator.engine
+    moving, arrived = sample_snapshots(world("bookstore"))[1]
+    frame = Frame.TELEOLOGICAL
+    narrator.narrate("answer_goal", frame, moving, None, random.Random(0))  # the cache holds another line now
+    before = engine.speculated
+    assert narrator.anticipate("arrived", frame, moving)
+    assert engine.wait_idle(120.0)
+    assert engine.speculated > before
+    utt = narrator.narrate("arrived", frame, arrived, None, random.Random(0))
+    gen = narrator.last[0]
+    # The call found the frame's prompt and the whole head (SITUATION, the target) evaluated.
+    messages = narrator.messages("arrived", frame, arrived)
+    text = engine._format(messages)
+    upto = text.rfind(messages[-1]["content"]) + len(narration_head("arrived", frame, moving))
+    assert gen.cached_tokens >= len(engine.tokenize(text[:upto])) - 2
+    assert gen.cached_tokens < gen.prompt_tokens  # the position and the confidence came later
+    assert utt.source in ("llm", "fallback") and utt.line_s is not None
+    if utt.source == "llm":
+        assert utt.first_token_s is not None and 0 < utt.first_token_s <= utt.line_s
+
+
+@needs_model
+@pytest.mark.slow
+def test_anticipation_gives_way_to_a_call(backend):
+    engine = backend.narrator.engine
+    system = {"role": "system", "content": "You are a robot."}
+    long = "The robot drives past the shelves. " * 80  # ~640 tokens: seconds to evaluate
+    engine.prefetch([system, {"role": "user", "content": long}])
+    assert engine.wait_idle(120.0)  # the fixed prefix is in; the head alone is speculative
+    before = engine.speculated
+    engine.prefetch([system, {"role": "user", "content": long + "Where?"}], head=long)
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    gen = engine.generate([{"role": "user", "content": "Say hi."}], max_tokens=3, timeout=60.0)
+    waited = time.monotonic() - t0
+    assert engine.wait_idle(120.0)
+    assert gen.ok, gen.error
+    assert engine.speculated - before < len(engine.tokenize(long))  # it stopped early
+    assert waited < 3.0, waited
+
+
+@needs_model
+@pytest.mark.slow
+def test_a_session_anticipates_the_arrival_and_records_latencies(tmp_path):
+    from core.script import build_core
+    from core.session import Session
+
+    b = make_backend("embedded", decision_timeout=120.0, narration_timeout=120.0)
+    b.interpreter.wait_cold = b.narrator.wait_cold = True
+    (engine,) = b.engines
+    core = build_core("bookstore", seed=0, frame="intentional", backend=b, transcript=tmp_path / "t.jsonl")
+
+    async def main() -> None:
+        session = Session(core, realtime=False)
+        session.decision_timeout = session.narration_timeout = 120.0
+        session.start()
+        try:
+            await session.say("Go to the cash desk.")
+            assert await session.wait_until(lambda: core.robot.navigator.active, 5.0)
+            await session.wait_until(lambda: not core.robot.navigator.active, 120.0)
+            await session.say("Where are you?")
+        finally:
+            await session.stop()
+
+    try:
+        asyncio.run(main())
+        assert engine.speculated > 0  # the arrival line was started on while the robot drove
+        robot = [line for line in core.transcript if line["role"] == "robot"]
+        assert [line["situation"] for line in robot] == ["move", "arrived", "answer_position"]
+        for line in robot:
+            latency = line["latency"]
+            assert latency["queued_s"] >= 0 and latency["line_s"] > 0
+            if line["source"] == "llm":
+                assert 0 < latency["first_token_s"] <= latency["line_s"]
+        saved = [json.loads(x) for x in (tmp_path / "t.jsonl").read_text().splitlines()]
+        assert [x.get("latency") for x in saved if x["role"] == "robot"] == [x["latency"] for x in robot]
+    finally:
+        b.close()

@@ -85,6 +85,12 @@ class Backend:
         if hasattr(self.narrator, "warm") and snapshot is not None:
             self.narrator.warm(frame, snapshot)
 
+    def anticipate(self, situation: str, frame: Frame | str, snapshot: Snapshot) -> None:
+        """Let an in-process model start on a line expected soon (see ``LLMNarrator.anticipate``)."""
+        if hasattr(self.narrator, "anticipate"):
+            with contextlib.suppress(Exception):
+                self.narrator.anticipate(situation, frame, snapshot)
+
     def close(self) -> None:
         """Stop the model threads and free the models; idempotent."""
         for engine in self.engines:

@@ -731,8 +731,15 @@ def tidy(text: str, finish: str) -> str:
 # ---------------------------------------------------------------- narrator
 
 
-def narration_user_turn(situation: str, frame: Frame, snapshot: Snapshot, decision: Decision | None) -> str:
-    """SITUATION and FACTS for one narration (the variable part of the prompt)."""
+# Facts that hold for as long as a goal does: a line that starts with them can be evaluated
+# before it is said (LLMNarrator.anticipate).
+STABLE_FACTS = frozenset({"target", "target_name", "target_xy", "places", "mentioned", "world"})
+
+
+def _narration_parts(
+    situation: str, frame: Frame, snapshot: Snapshot, decision: Decision | None
+) -> tuple[str, list[tuple[str, str]]]:
+    """The SITUATION line and the (fact key, fact line) pairs of one narration."""
     cfg = llm_settings()
     sit = cfg["situations"][situation]
     fields = snapshot_fields(snapshot, decision, random.Random(0))
@@ -741,9 +748,27 @@ def narration_user_turn(situation: str, frame: Frame, snapshot: Snapshot, decisi
         template = cfg["facts"][key]
         names = set(_PLACEHOLDER.findall(template))
         if names <= fields.keys():
-            lines.append(template.format_map(fields))
-    facts = "\n".join(lines) if lines else "(none)"
-    return f"SITUATION: {sit['say']}\nFACTS:\n{facts}"
+            lines.append((key, template.format_map(fields)))
+    return f"SITUATION: {sit['say']}", lines
+
+
+def narration_user_turn(situation: str, frame: Frame, snapshot: Snapshot, decision: Decision | None) -> str:
+    """SITUATION and FACTS for one narration (the variable part of the prompt)."""
+    head, lines = _narration_parts(situation, frame, snapshot, decision)
+    facts = "\n".join(line for _, line in lines) if lines else "(none)"
+    return f"{head}\nFACTS:\n{facts}"
+
+
+def narration_head(situation: str, frame: Frame, snapshot: Snapshot, decision: Decision | None = None) -> str:
+    """The start of :func:`narration_user_turn` that stays the same while the goal does:
+    the SITUATION line and the leading facts in :data:`STABLE_FACTS`."""
+    head, lines = _narration_parts(situation, frame, snapshot, decision)
+    text = f"{head}\nFACTS:\n"
+    for i, (key, line) in enumerate(lines):
+        if key not in STABLE_FACTS:
+            break
+        text += line + ("\n" if i + 1 < len(lines) else "")
+    return text
 
 
 MIN_RETRY_S = 1.0  # a retry needs at least this much of the narration's budget
@@ -813,6 +838,23 @@ class LLMNarrator:
         if prefetch is not None:
             prefetch(self.messages("answer_position", frame, snapshot))
 
+    def anticipate(
+        self, situation: str, frame: Frame | str, snapshot: Snapshot, decision: Decision | None = None
+    ) -> bool:
+        """Start evaluating, in the background, the prompt of a line expected soon (an in-process model).
+
+        The session calls it for ``arrived`` while the robot drives: the frame's prompt and
+        the start of the line that will not change (SITUATION, the target) are evaluated
+        now, so at arrival only the last facts are. Returns whether anything was queued.
+        """
+        prefetch = getattr(self.engine, "prefetch", None)
+        if prefetch is None or situation in llm_settings().get("rules_only", ()):
+            return False
+        frame = Frame(frame)
+        messages = self.messages(situation, frame, snapshot, decision)
+        prefetch(messages, head=narration_head(situation, frame, snapshot, decision))
+        return True
+
     def narrate(
         self,
         situation: str,
@@ -831,6 +873,7 @@ class LLMNarrator:
         line). Never raises.
         """
         frame = Frame(frame)
+        t0 = time.monotonic()
         # The rules' line first, always: it is the fallback, and computing it in every case
         # keeps the narration random stream the same whatever the model does.
         fallback = self.rules.narrate(situation, frame, snapshot, decision, rng)
@@ -839,9 +882,10 @@ class LLMNarrator:
         if situation in llm_settings().get("rules_only", ()):
             return fallback
         try:
-            return self._generate(situation, frame, snapshot, decision, fallback, seed, on_token, on_reset)
+            utt = self._generate(situation, frame, snapshot, decision, fallback, seed, on_token, on_reset, t0)
         except Exception as exc:  # a broken engine must not silence the robot
-            return replace(fallback, source="fallback", rejected=(("", f"engine error: {exc}"),))
+            utt = replace(fallback, source="fallback", rejected=(("", f"engine error: {exc}"),))
+        return replace(utt, line_s=time.monotonic() - t0)
 
     def _generate(
         self,
@@ -853,6 +897,7 @@ class LLMNarrator:
         seed: int,
         on_token: Callable[[str], None] | None,
         on_reset: Callable[[], None] | None,
+        t0: float,
     ) -> Utterance:
         messages = self.messages(situation, frame, snapshot, decision)
         if _cold(self.engine, messages, self.wait_cold, self.notices, self.label):
@@ -872,6 +917,7 @@ class LLMNarrator:
             if lead and on_token is not None:
                 on_token(lead)
             sink = _Sink(snapshot, on_token, lead)
+            called = time.monotonic() - t0
             gen = self.engine.generate(
                 messages,
                 max_tokens=self.max_tokens,
@@ -902,7 +948,8 @@ class LLMNarrator:
             text = tidy(gen.text, gen.finish)
             why = guard(text, frame, situation, snapshot, decision)
             if why is None:
-                return Utterance(text, frame, situation, "llm", snapshot, tuple(rejected))
+                first = None if gen.first_token_s is None else called + gen.first_token_s
+                return Utterance(text, frame, situation, "llm", snapshot, tuple(rejected), first)
             rejected.append((gen.text, why))
         return replace(fallback, source="fallback", rejected=tuple(rejected))
 

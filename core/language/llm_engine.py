@@ -47,6 +47,7 @@ class Generation:
     text: str = ""
     tokens: int = 0  # generated tokens (stream chunks for a server)
     prompt_tokens: int = 0
+    cached_tokens: int = 0  # of the prompt, found evaluated already (a prefix the KV cache kept)
     first_token_s: float | None = None  # from the call to the first token
     total_s: float = 0.0
     error: str = ""  # empty when the model answered; else why not (timeout, canceled, server down, ...)
@@ -143,10 +144,38 @@ def check_gguf(path: Path) -> None:
 
 
 def default_threads() -> int:
-    """Half the cores, at most 4: measured here, two threads on a two-core machine that also runs
-    the simulator (or anything else) collapse to a tenth of their speed when the cores are
-    contended (OpenMP barriers spin), while one thread keeps a steady pace and leaves a core free."""
+    """Threads for decoding (one token at a time): half the cores, at most 4.
+
+    Measured here (2 cores): decoding with one thread runs at 39 tok/s whatever else the
+    machine does, two threads 48-66 tok/s when the other core is free but 33 tok/s when it is
+    busy; one thread leaves a core to the simulator and the UI for the seconds a line streams.
+    """
     return max(1, min(4, (os.cpu_count() or 2) // 2))
+
+
+def default_batch_threads() -> int:
+    """Threads for prompt evaluation (a batch of tokens at once): every core, at most 8.
+
+    A prompt is a short burst (a tenth of a second to a second) that decides the time to the
+    first token: on 2 cores, 60 prompt tokens take 0.85 s with one thread and 0.51 s with two,
+    also while a real-time session runs beside it. With OpenMP's passive waiting (see
+    :func:`prepare_openmp`), two threads are never slower than one when the other core is busy.
+    """
+    return max(1, min(8, os.cpu_count() or 2))
+
+
+def prepare_openmp() -> None:
+    """Make llama.cpp's OpenMP threads sleep, not spin, while they wait for each other.
+
+    With the default policy a thread that finishes its share of an operation spins until
+    the others catch up; when the simulator (or anything else) holds the other core, the
+    spinning thread steals the time its partner needs, and two threads evaluate a prompt
+    slower than one (measured: 52 against 70 tok/s). Passive waiting keeps two threads at
+    least as fast as one (69 tok/s) and at full speed on an idle core (117 tok/s). OpenMP
+    reads the setting once, when llama.cpp's library loads: call this before the first
+    import of ``llama_cpp``. A value the user set is kept.
+    """
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 def prefix_key(messages: Messages) -> str:
@@ -182,11 +211,21 @@ class LocalEngine:
 
     supports_prefill = True
 
-    def __init__(self, path: str | Path, *, n_ctx: int = 2048, n_threads: int | None = None, label: str = "") -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        n_ctx: int = 2048,
+        n_threads: int | None = None,
+        n_threads_batch: int | None = None,
+        label: str = "",
+    ) -> None:
         self.path = Path(path)
         check_gguf(self.path)
         self.label = label or self.path.name
+        # Decoding and prompt evaluation are tuned apart (see default_threads, default_batch_threads).
         self.n_threads = n_threads or default_threads()
+        self.n_threads_batch = n_threads_batch or max(self.n_threads, default_batch_threads())
         self._jobs: queue.Queue[Any] = queue.Queue()
         self._current: _Job | None = None
         self._lock = threading.Lock()
@@ -198,6 +237,8 @@ class LocalEngine:
         self._state_key: str | None = None
         self._pending: set[str] = set()  # prefixes a prefetch is queued for
         self.state_switches = 0
+        self.speculated = 0  # prompt tokens evaluated ahead of the calls that need them (see prefetch)
+        self._waiting = 0  # calls queued (not prefetches): a speculation gives way to them
         ready = threading.Event()
         failure: list[BaseException] = []
         self._thread = threading.Thread(
@@ -211,13 +252,14 @@ class LocalEngine:
     # -- the worker thread
     def _main(self, n_ctx: int, ready: threading.Event, failure: list[BaseException]) -> None:
         try:
+            prepare_openmp()
             from llama_cpp import Llama
 
             self.llama = Llama(
                 model_path=str(self.path),
                 n_ctx=n_ctx,
                 n_threads=self.n_threads,
-                n_threads_batch=self.n_threads,
+                n_threads_batch=self.n_threads_batch,
                 # llama-cpp-python keeps an (n_batch x vocabulary) float array per instance:
                 # 25 MB at 128 against 100 MB at the default 512, for the same speed here.
                 n_batch=128,
@@ -236,6 +278,8 @@ class LocalEngine:
                 break
             with self._lock:
                 self._current = job
+                if not job.background:
+                    self._waiting -= 1
             try:
                 if not job.stopped():
                     job.result = job.run(job)
@@ -313,21 +357,85 @@ class LocalEngine:
         key = prefix_key(messages)
         return key == self._state_key or key in self._states
 
-    def prefetch(self, messages: Messages) -> None:
-        """Evaluate the fixed prefix of ``messages`` in the background (once; returns at once)."""
+    def prefetch(self, messages: Messages, head: str | None = None) -> None:
+        """Evaluate the fixed prefix of ``messages`` in the background (once; returns at once).
+
+        With ``head``, the start of the last message's content, the prompt is evaluated up to
+        the end of ``head`` as well: the beginning of a call that is expected soon (the
+        narrator's arrival line while the robot drives, see ``LLMNarrator.anticipate``).
+        llama.cpp reuses the longest common prefix, so that call evaluates only the rest.
+        That speculative part yields to any call that comes in meanwhile: it is evaluated
+        in short chunks, and it stops when another job is waiting.
+        """
         key = prefix_key(messages)
-        if self._closed or self.is_cached(messages) or key in self._pending:
+        if self._closed:
             return
+        if head is None:
+            if self.is_cached(messages) or key in self._pending:
+                return
+            self._pending.add(key)
+
+            def run(_job: _Job) -> None:
+                self._logits_after(self._prompt_tokens(messages))
+
+            self._jobs.put(_Job(run, time.monotonic() + 600.0, background=True))
+            return
+        content = messages[-1]["content"] if messages else ""
+        if not content.startswith(head):
+            raise ValueError("head must start the last message's content")
         self._pending.add(key)
 
-        def run(_job: _Job) -> None:
-            self._logits_after(self._prompt_tokens(messages))
+        def speculate(job: _Job) -> None:
+            assert self._format is not None
+            self._switch_prefix(messages)
+            text = self._format(messages)
+            at = text.rfind(content)
+            if at < 0:  # a template that rewrites the content: nothing safe to anticipate
+                return
+            llama = self.llama
+            fixed = llama.tokenize(text[:at].encode("utf-8"), add_bos=False, special=True)
+            tokens = llama.tokenize(text[: at + len(head)].encode("utf-8"), add_bos=False, special=True)
+            self.speculated += self._extend(tokens, len(fixed), lambda: job.stopped() or self._waiting > 0)
 
-        self._jobs.put(_Job(run, time.monotonic() + 600.0, background=True))
+        self._jobs.put(_Job(speculate, time.monotonic() + 600.0, background=True))
+
+    SPECULATE_CHUNK = 16  # tokens per evaluation while anticipating: ~0.1 s, the most a new call waits
+
+    def _common_prefix(self, tokens: Sequence[int]) -> int:
+        """How many leading ``tokens`` the KV cache holds already."""
+        llama = self.llama
+        n = min(llama.n_tokens, len(tokens))
+        if n == 0:
+            return 0
+        import numpy as np
+
+        differ = np.flatnonzero(llama.input_ids[:n] != np.asarray(tokens[:n]))
+        return int(differ[0]) if differ.size else n
+
+    def _extend(self, tokens: list[int], must: int, stop: Callable[[], bool]) -> int:
+        """Evaluate what the KV cache lacks of ``tokens``; past the first ``must`` tokens, in chunks,
+        until ``stop()``. Returns how many tokens were evaluated."""
+        llama = self.llama
+        n = llama.n_tokens
+        common = self._common_prefix(tokens)
+        if common < n:
+            llama._ctx.kv_cache_seq_rm(-1, common, -1)
+            llama.n_tokens = common
+        done = 0
+        if common < must:
+            llama.eval(tokens[common:must])
+            done, common = must - common, must
+        for i in range(common, len(tokens), self.SPECULATE_CHUNK):
+            if stop():
+                break
+            chunk = tokens[i : i + self.SPECULATE_CHUNK]
+            llama.eval(chunk)
+            done += len(chunk)
+        return done
 
     def wait_idle(self, timeout: float = 120.0) -> bool:
         """Wait until every queued job (prefetches included) is done; False on timeout."""
-        return self._submit(lambda _j: None, timeout)[1]
+        return self._submit(lambda _j: None, timeout, background=True)[1]
 
     def _prompt_tokens(self, messages: Messages, prefill: str = "") -> list[int]:
         assert self._format is not None
@@ -335,11 +443,16 @@ class LocalEngine:
         text = self._format(messages) + prefill
         return self.llama.tokenize(text.encode("utf-8"), add_bos=False, special=True)
 
-    def _submit(self, run: Callable[[_Job], Any], timeout: float, tag: str = "") -> tuple[_Job, bool]:
-        job = _Job(run, time.monotonic() + timeout, tag=tag)
+    def _submit(
+        self, run: Callable[[_Job], Any], timeout: float, tag: str = "", background: bool = False
+    ) -> tuple[_Job, bool]:
+        job = _Job(run, time.monotonic() + timeout, background=background, tag=tag)
         if self._closed:
             job.result = RuntimeError("engine closed")
             return job, True
+        if not background:
+            with self._lock:
+                self._waiting += 1
         self._jobs.put(job)
         # A little slack past the deadline: the worker notices it at the next token.
         finished = job.done.wait(timeout + 0.25)
@@ -391,7 +504,7 @@ class LocalEngine:
             if g is None and schema is not None:
                 g = LlamaGrammar.from_json_schema(json.dumps(schema), verbose=False)
             prompt = self._prompt_tokens(messages, prefill)
-            out = Generation(prompt_tokens=len(prompt))
+            out = Generation(prompt_tokens=len(prompt), cached_tokens=self._common_prefix(prompt))
 
             def should_stop(_ids: Any, _logits: Any) -> bool:
                 if out.first_token_s is None and first_deadline and time.monotonic() > first_deadline:
@@ -526,11 +639,7 @@ class LocalEngine:
 
         llama = self.llama
         n = llama.n_tokens
-        cached = llama.input_ids[:n]
-        common = 0
-        limit = min(n, len(tokens))
-        while common < limit and cached[common] == tokens[common]:
-            common += 1
+        common = self._common_prefix(tokens)
         if common == len(tokens):
             common -= 1  # the logits of the last token are not kept: evaluate it again
         if common < n:

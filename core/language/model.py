@@ -202,6 +202,10 @@ class Utterance:
     snapshot: Snapshot | None = None
     # Generations the guard refused before this one: (text, reason) pairs, kept in the recording.
     rejected: tuple[tuple[str, str], ...] = ()
+    # A model's line: seconds from the narration call to its first generated token (the words a
+    # prompt's lead starts the reply with are not counted), and to the finished line.
+    first_token_s: float | None = None
+    line_s: float | None = None
 
 
 def finite(x: float, default: float = 0.0) -> float:
