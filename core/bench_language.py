@@ -277,10 +277,36 @@ def _bench(backend: Any, quick: bool, rss0: float) -> list[Figure]:
     figs.append(figure(g, "peak RSS (process)", _peak_rss_mb(), "MB", "< 600"))
     figs.append(figure(g, "RSS added by the backend", _rss_mb() - rss0, "MB"))
 
+    if not quick:
+        figs += _session_first_tokens()
+
     # -- overhead: the engine path (worker thread, streaming, cancel checks, guard) against a raw
     # llama.cpp completion of the same prompt, both warm, same greedy tokens.
     figs.append(_overhead(engine, narrator, bookstore, reps=3 if quick else 5))
     return figs
+
+
+def _session_first_tokens(scenario: str = "paper_bookstore") -> list[Figure]:
+    """First tokens as a user meets them: a shipped scenario in real time, the simulator beside the model.
+
+    Its own backend (a second model load) with a session's settings: the frame prompt warms in
+    the background from the start, and lines said before it is ready are the rules'.
+    """
+    from core.scenario import load_scenario
+    from core.script import run_script
+
+    result = run_script(load_scenario(scenario), llm="embedded", fast=False)
+    lines = [x for x in result.transcript if x["role"] == "robot" and "first_token_s" in x.get("latency", {})]
+    if not lines:
+        return []
+    first = [x["latency"]["first_token_s"] for x in lines]
+    waited = [x["latency"]["first_token_s"] + x["latency"].get("queued_s", 0.0) for x in lines]
+    g = "language"
+    return [
+        figure(g, f"first token in a real-time session (median, {len(first)} lines)", statistics.median(first), "s"),
+        figure(g, "first token in a real-time session (max)", max(first), "s"),
+        figure(g, "first token in a session, queue included (median)", statistics.median(waited), "s"),
+    ]
 
 
 def _overhead(engine: Any, narrator: Any, world: World, reps: int) -> Figure:

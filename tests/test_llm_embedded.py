@@ -438,6 +438,11 @@ def test_a_cold_prompt_falls_back_and_warms_in_the_background():
         assert time.monotonic() - t0 < 1.0  # no waiting for seconds of prompt evaluation
         assert utt.source == "fallback" and "warming up" in utt.rejected[0][1]
         assert narrator.notices.pop()
+        time.sleep(0.5)  # the evaluation has started: the prompt is still not ready to use
+        t0 = time.monotonic()
+        utt = narrator.narrate("answer_position", Frame.TELEOLOGICAL, snap, None, random.Random(0))
+        assert time.monotonic() - t0 < 1.0  # not queued behind the evaluation
+        assert utt.source == "fallback" and "warming up" in utt.rejected[0][1]
         assert engine.wait_idle(120.0)
         utt = narrator.narrate("answer_position", Frame.TELEOLOGICAL, snap, None, random.Random(0))
         assert not any("warming" in why for _, why in utt.rejected)

@@ -79,11 +79,15 @@ class Backend:
                 self.narrator.cancel()
 
     def warm(self, world: Any, frame: Frame | str, snapshot: Snapshot | None = None) -> None:
-        """Evaluate the prompts' fixed prefixes in the background so that the first turn is fast."""
-        if hasattr(self.interpreter, "warm"):
-            self.interpreter.warm(world)
+        """Evaluate the prompts' fixed prefixes in the background so that the first turn is fast.
+
+        The narrator's first: every robot line needs it, while the command layer asks the
+        model only what the rules cannot ground.
+        """
         if hasattr(self.narrator, "warm") and snapshot is not None:
             self.narrator.warm(frame, snapshot)
+        if hasattr(self.interpreter, "warm"):
+            self.interpreter.warm(world)
 
     def anticipate(self, situation: str, frame: Frame | str, snapshot: Snapshot) -> None:
         """Let an in-process model start on a line expected soon (see ``LLMNarrator.anticipate``)."""

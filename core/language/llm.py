@@ -905,6 +905,7 @@ class LLMNarrator:
         active = snapshot.target is not None and snapshot.nav.status in ACTIVE_STATUSES
         lead = self.lead(situation, frame, active, snapshot_fields(snapshot, decision, random.Random(0)))
         rejected: list[tuple[str, str]] = []
+        first: float | None = None
         # ``timeout`` bounds the whole narration, retry included: the session waits for one line.
         end = time.monotonic() + self.timeout
         for attempt in range(1 + self.retries):
@@ -934,9 +935,11 @@ class LLMNarrator:
                 tag=NARRATE,
             )
             self.last.append(gen)
+            if first is None and gen.first_token_s is not None:
+                first = called + gen.first_token_s  # the first words the user saw stream
             if gen.canceled and not sink.aborted:
                 rejected.append((gen.text, CANCELED))
-                return replace(fallback, source="fallback", rejected=tuple(rejected))
+                return replace(fallback, source="fallback", rejected=tuple(rejected), first_token_s=first)
             if sink.aborted:
                 rejected.append((sink.text, f"stopped early: {sink.aborted}"))
                 continue  # cheap: it was cut short, so the retry fits the budget
@@ -948,10 +951,9 @@ class LLMNarrator:
             text = tidy(gen.text, gen.finish)
             why = guard(text, frame, situation, snapshot, decision)
             if why is None:
-                first = None if gen.first_token_s is None else called + gen.first_token_s
                 return Utterance(text, frame, situation, "llm", snapshot, tuple(rejected), first)
             rejected.append((gen.text, why))
-        return replace(fallback, source="fallback", rejected=tuple(rejected))
+        return replace(fallback, source="fallback", rejected=tuple(rejected), first_token_s=first)
 
     def cancel(self) -> None:
         """Cancel the running narration: it returns the rules' line with a ``canceled`` rejection."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import importlib.util
+import itertools
 import json
 import os
 import queue
@@ -183,12 +184,17 @@ def prefix_key(messages: Messages) -> str:
     return hashlib.sha1(json.dumps(list(messages[:-1]), sort_keys=True).encode()).hexdigest()
 
 
+# Job priorities: a call someone waits for, then a line expected soon, then warm-ups.
+CALL, ANTICIPATION, WARM_UP, _LAST = 0, 1, 2, 3
+
+
 @dataclass
 class _Job:
     run: Callable[[_Job], Any]
     deadline: float
     background: bool = False  # a prefetch: cancel() leaves it alone
     tag: str = ""  # who asked (decide, narrate): cancel(tag) stops only theirs
+    priority: int = CALL
     cancel: threading.Event = field(default_factory=threading.Event)
     done: threading.Event = field(default_factory=threading.Event)
     result: Any = None
@@ -198,6 +204,27 @@ class _Job:
 
 
 _STOP = object()
+
+
+class _JobQueue:
+    """Jobs by priority (see CALL), first come first served within one."""
+
+    def __init__(self) -> None:
+        self._q: queue.PriorityQueue[tuple[int, int, Any]] = queue.PriorityQueue()
+        self._seq = itertools.count()
+
+    def put(self, job: Any) -> None:
+        self._q.put((job.priority if isinstance(job, _Job) else _LAST, next(self._seq), job))
+
+    def get(self) -> Any:
+        return self._q.get()[2]
+
+    def drain(self) -> list[Any]:
+        out = []
+        with contextlib.suppress(queue.Empty):
+            while True:
+                out.append(self._q.get_nowait()[2])
+        return out
 
 
 class LocalEngine:
@@ -226,7 +253,7 @@ class LocalEngine:
         # Decoding and prompt evaluation are tuned apart (see default_threads, default_batch_threads).
         self.n_threads = n_threads or default_threads()
         self.n_threads_batch = n_threads_batch or max(self.n_threads, default_batch_threads())
-        self._jobs: queue.Queue[Any] = queue.Queue()
+        self._jobs = _JobQueue()
         self._current: _Job | None = None
         self._lock = threading.Lock()
         self._closed = False
@@ -281,7 +308,9 @@ class LocalEngine:
                 if not job.background:
                     self._waiting -= 1
             try:
-                if not job.stopped():
+                if job.background and self._closed:
+                    pass  # work ahead for a session that has ended
+                elif not job.stopped():
                     job.result = job.run(job)
             except Exception as exc:  # a failed call must not kill the worker
                 job.result = exc
@@ -325,7 +354,6 @@ class LocalEngine:
         import llama_cpp
 
         key = prefix_key(messages)
-        self._pending.discard(key)
         if key == self._state_key:
             return
         llama = self.llama
@@ -355,7 +383,7 @@ class LocalEngine:
     def is_cached(self, messages: Messages) -> bool:
         """Whether the fixed prefix of ``messages`` is evaluated already (a call costs its variable part only)."""
         key = prefix_key(messages)
-        return key == self._state_key or key in self._states
+        return key not in self._pending and (key == self._state_key or key in self._states)
 
     def prefetch(self, messages: Messages, head: str | None = None) -> None:
         """Evaluate the fixed prefix of ``messages`` in the background (once; returns at once).
@@ -364,42 +392,63 @@ class LocalEngine:
         the end of ``head`` as well: the beginning of a call that is expected soon (the
         narrator's arrival line while the robot drives, see ``LLMNarrator.anticipate``).
         llama.cpp reuses the longest common prefix, so that call evaluates only the rest.
-        That speculative part yields to any call that comes in meanwhile: it is evaluated
-        in short chunks, and it stops when another job is waiting.
+
+        Work ahead gives way to calls: it is evaluated in short chunks, and when a call is
+        waiting it stops after the current chunk. A fixed prefix left unfinished is taken up
+        again after the call; an unfinished head is dropped (the call that came is not the
+        one it anticipated).
         """
         key = prefix_key(messages)
+        content = messages[-1]["content"] if messages else ""
+        if head is not None and not content.startswith(head):
+            raise ValueError("head must start the last message's content")
         if self._closed:
             return
-        if head is None:
-            if self.is_cached(messages) or key in self._pending:
-                return
-            self._pending.add(key)
+        cached = self.is_cached(messages)
+        if head is None and (cached or key in self._pending):
+            return  # a warm-up: once
+        cold = not cached and key not in self._pending
+        if cold:
+            self._pending.add(key)  # until the prefix is evaluated, is_cached() says no
 
-            def run(_job: _Job) -> None:
-                self._logits_after(self._prompt_tokens(messages))
+        def run(job: _Job) -> None:
+            complete = True
+            try:
+                complete = self._evaluate_ahead(job, messages, content, head or "")
+            finally:
+                if not complete and not self._closed and not job.cancel.is_set():
+                    self._jobs.put(_Job(run, job.deadline, background=True, priority=priority))  # after the call
+                elif cold:
+                    self._pending.discard(key)
 
-            self._jobs.put(_Job(run, time.monotonic() + 600.0, background=True))
-            return
-        content = messages[-1]["content"] if messages else ""
-        if not content.startswith(head):
-            raise ValueError("head must start the last message's content")
-        self._pending.add(key)
+        priority = WARM_UP if head is None else ANTICIPATION
+        self._jobs.put(_Job(run, time.monotonic() + 600.0, background=True, priority=priority))
 
-        def speculate(job: _Job) -> None:
-            assert self._format is not None
-            self._switch_prefix(messages)
-            text = self._format(messages)
-            at = text.rfind(content)
-            if at < 0:  # a template that rewrites the content: nothing safe to anticipate
-                return
-            llama = self.llama
-            fixed = llama.tokenize(text[:at].encode("utf-8"), add_bos=False, special=True)
+    WARM_CHUNK = 32  # tokens per evaluation of a fixed prefix: ~0.25 s on 2 cores, the most a call waits
+    SPECULATE_CHUNK = 16  # tokens per evaluation of an anticipated head: ~0.13 s
+
+    def _evaluate_ahead(self, job: _Job, messages: Messages, content: str, head: str) -> bool:
+        """Evaluate ``messages``' fixed prefix, then its last message up to the end of ``head``,
+        in chunks, until a call is waiting (on the worker thread). True when the fixed prefix is in."""
+        assert self._format is not None
+        self._switch_prefix(messages)
+        text = self._format(messages)
+        at = text.rfind(content)
+        if at < 0:  # a template that rewrites the content: nothing safe to evaluate ahead
+            return True
+        llama = self.llama
+
+        def give_way() -> bool:
+            return job.stopped() or self._waiting > 0 or self._closed
+
+        fixed = llama.tokenize(text[:at].encode("utf-8"), add_bos=False, special=True)
+        self._extend(fixed, give_way, self.WARM_CHUNK)
+        if self._common_prefix(fixed) < len(fixed):
+            return False
+        if head:
             tokens = llama.tokenize(text[: at + len(head)].encode("utf-8"), add_bos=False, special=True)
-            self.speculated += self._extend(tokens, len(fixed), lambda: job.stopped() or self._waiting > 0)
-
-        self._jobs.put(_Job(speculate, time.monotonic() + 600.0, background=True))
-
-    SPECULATE_CHUNK = 16  # tokens per evaluation while anticipating: ~0.1 s, the most a new call waits
+            self.speculated += self._extend(tokens, give_way, self.SPECULATE_CHUNK)
+        return True
 
     def _common_prefix(self, tokens: Sequence[int]) -> int:
         """How many leading ``tokens`` the KV cache holds already."""
@@ -412,30 +461,26 @@ class LocalEngine:
         differ = np.flatnonzero(llama.input_ids[:n] != np.asarray(tokens[:n]))
         return int(differ[0]) if differ.size else n
 
-    def _extend(self, tokens: list[int], must: int, stop: Callable[[], bool]) -> int:
-        """Evaluate what the KV cache lacks of ``tokens``; past the first ``must`` tokens, in chunks,
-        until ``stop()``. Returns how many tokens were evaluated."""
+    def _extend(self, tokens: list[int], stop: Callable[[], bool], chunk: int) -> int:
+        """Evaluate what the KV cache lacks of ``tokens``, ``chunk`` tokens at a time, until ``stop()``.
+        Returns how many tokens were evaluated."""
         llama = self.llama
-        n = llama.n_tokens
         common = self._common_prefix(tokens)
-        if common < n:
+        if common < llama.n_tokens:
             llama._ctx.kv_cache_seq_rm(-1, common, -1)
             llama.n_tokens = common
         done = 0
-        if common < must:
-            llama.eval(tokens[common:must])
-            done, common = must - common, must
-        for i in range(common, len(tokens), self.SPECULATE_CHUNK):
+        for i in range(common, len(tokens), chunk):
             if stop():
                 break
-            chunk = tokens[i : i + self.SPECULATE_CHUNK]
-            llama.eval(chunk)
-            done += len(chunk)
+            piece = tokens[i : i + chunk]
+            llama.eval(piece)
+            done += len(piece)
         return done
 
     def wait_idle(self, timeout: float = 120.0) -> bool:
         """Wait until every queued job (prefetches included) is done; False on timeout."""
-        return self._submit(lambda _j: None, timeout, background=True)[1]
+        return self._submit(lambda _j: None, timeout, background=True, priority=_LAST)[1]
 
     def _prompt_tokens(self, messages: Messages, prefill: str = "") -> list[int]:
         assert self._format is not None
@@ -444,9 +489,14 @@ class LocalEngine:
         return self.llama.tokenize(text.encode("utf-8"), add_bos=False, special=True)
 
     def _submit(
-        self, run: Callable[[_Job], Any], timeout: float, tag: str = "", background: bool = False
+        self,
+        run: Callable[[_Job], Any],
+        timeout: float,
+        tag: str = "",
+        background: bool = False,
+        priority: int = CALL,
     ) -> tuple[_Job, bool]:
-        job = _Job(run, time.monotonic() + timeout, background=background, tag=tag)
+        job = _Job(run, time.monotonic() + timeout, background=background, tag=tag, priority=priority)
         if self._closed:
             job.result = RuntimeError("engine closed")
             return job, True
@@ -663,11 +713,7 @@ class LocalEngine:
         with self._lock:
             if self._current is not None and hit(self._current):
                 self._current.cancel.set()
-        pending = []
-        with contextlib.suppress(queue.Empty):
-            while True:
-                pending.append(self._jobs.get_nowait())
-        for job in pending:
+        for job in self._jobs.drain():
             if job is not _STOP and hit(job):
                 job.cancel.set()  # the worker completes it at once (marked canceled)
             self._jobs.put(job)

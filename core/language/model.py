@@ -202,8 +202,9 @@ class Utterance:
     snapshot: Snapshot | None = None
     # Generations the guard refused before this one: (text, reason) pairs, kept in the recording.
     rejected: tuple[tuple[str, str], ...] = ()
-    # A model's line: seconds from the narration call to its first generated token (the words a
-    # prompt's lead starts the reply with are not counted), and to the finished line.
+    # A model's line: seconds from the narration call to the first token the model generated
+    # (of its first attempt, which streamed even if the guard refused it; the words a prompt's
+    # lead starts the reply with are not counted), and to the finished line.
     first_token_s: float | None = None
     line_s: float | None = None
 
