@@ -262,7 +262,7 @@ class LocalEngine:
         # KV states by fixed prompt prefix (see _switch_prefix); only the worker thread touches them.
         self._states: dict[str, tuple[bytes, list[int]]] = {}
         self._state_key: str | None = None
-        self._pending: set[str] = set()  # prefixes a prefetch is queued for
+        self._pending: set[str] = set()  # prefixes being evaluated ahead: not ready until done
         self.state_switches = 0
         self.speculated = 0  # prompt tokens evaluated ahead of the calls that need them (see prefetch)
         self._waiting = 0  # calls queued (not prefetches): a speculation gives way to them
