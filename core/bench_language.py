@@ -14,6 +14,7 @@ import os
 import random
 import resource
 import statistics
+import tempfile
 import time
 import tomllib
 from collections.abc import Iterable, Sequence
@@ -186,18 +187,30 @@ def bench_language(quick: bool = False) -> list[Figure]:
 
     g = "language"
     rss0 = _rss_mb()
-    t0 = time.perf_counter()
-    try:
-        backend = make_backend("embedded", decision_timeout=60.0, narration_timeout=60.0)
-    except BackendError as exc:
-        print(f"language benchmark skipped: {exc}")
-        return []
-    load_s = time.perf_counter() - t0
-    figs = [figure(g, "backend load (model, sha256)", load_s, "s")]
-    try:
-        figs += _bench(backend, quick, rss0)
-    finally:
-        backend.close()
+    # A prompt cache of its own, empty at start: "cold" figures are evaluations, every run.
+    with tempfile.TemporaryDirectory(prefix="mentalist-bench-cache-") as cache:
+        saved = os.environ.get("MENTALIST_CACHE_DIR")
+        os.environ["MENTALIST_CACHE_DIR"] = cache
+        try:
+            t0 = time.perf_counter()
+            try:
+                backend = make_backend("embedded", decision_timeout=60.0, narration_timeout=60.0)
+            except BackendError as exc:
+                print(f"language benchmark skipped: {exc}")
+                return []
+            load_s = time.perf_counter() - t0
+            figs = [figure(g, "backend load (model, sha256)", load_s, "s")]
+            try:
+                figs += _bench(backend, quick, rss0)
+            finally:
+                backend.close()
+            if not quick:
+                figs += _session_first_tokens()
+        finally:
+            if saved is None:
+                os.environ.pop("MENTALIST_CACHE_DIR", None)
+            else:
+                os.environ["MENTALIST_CACHE_DIR"] = saved
     return figs
 
 
@@ -277,9 +290,6 @@ def _bench(backend: Any, quick: bool, rss0: float) -> list[Figure]:
     figs.append(figure(g, "peak RSS (process)", _peak_rss_mb(), "MB", "< 600"))
     figs.append(figure(g, "RSS added by the backend", _rss_mb() - rss0, "MB"))
 
-    if not quick:
-        figs += _session_first_tokens()
-
     # -- overhead: the engine path (worker thread, streaming, cancel checks, guard) against a raw
     # llama.cpp completion of the same prompt, both warm, same greedy tokens.
     figs.append(_overhead(engine, narrator, bookstore, reps=3 if quick else 5))
@@ -289,20 +299,40 @@ def _bench(backend: Any, quick: bool, rss0: float) -> list[Figure]:
 def _session_first_tokens(scenario: str = "paper_bookstore") -> list[Figure]:
     """First tokens as a user meets them: a shipped scenario in real time, the simulator beside the model.
 
-    Its own backend (a second model load) with a session's settings: the frame prompt warms in
-    the background from the start, and lines said before it is ready are the rules'.
+    Its own backend with a session's settings. A session's prompts are evaluated once and
+    kept (llm_engine.prompt_cache_dir): the first run of a scenario evaluates them, later
+    runs load them. Both are timed here, then the session runs as a later run does.
     """
+    from core.language.backends import make_backend
     from core.scenario import load_scenario
     from core.script import run_script
 
-    result = run_script(load_scenario(scenario), llm="embedded", fast=False)
+    sc = load_scenario(scenario)
+    world = load_world(sc.world)
+    snap = sample_snapshots(world)[0][0]
+    g = "language"
+    starts = []
+    for _ in range(2):  # evaluated (and kept), then loaded
+        backend = make_backend("embedded")
+        try:
+            t = time.perf_counter()
+            backend.warm(world, sc.frame or "intentional", snap)
+            backend.engines[0].wait_idle(120.0)
+            starts.append(time.perf_counter() - t)
+        finally:
+            backend.close()
+    figs = [figure(g, "session prompts at start: evaluated, a first run", starts[0], "s")]
+    figs.append(figure(g, "session prompts at start: loaded, a later run", starts[1], "s"))
+    result = run_script(sc, llm="embedded", fast=False)
     lines = [x for x in result.transcript if x["role"] == "robot" and "first_token_s" in x.get("latency", {})]
     if not lines:
-        return []
+        return figs
     first = [x["latency"]["first_token_s"] for x in lines]
     waited = [x["latency"]["first_token_s"] + x["latency"].get("queued_s", 0.0) for x in lines]
-    g = "language"
+    robot = sum(x["role"] == "robot" for x in result.transcript)
     return [
+        *figs,
+        figure(g, f"model lines in a real-time session ({robot} lines)", len(lines) / max(1, robot), "ratio"),
         figure(g, f"first token in a real-time session (median, {len(first)} lines)", statistics.median(first), "s"),
         figure(g, "first token in a real-time session (max)", max(first), "s"),
         figure(g, "first token in a session, queue included (median)", statistics.median(waited), "s"),

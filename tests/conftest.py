@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import functools
+import os
+import tempfile
 from pathlib import Path
 
 import pytest
 
 from core.world import World, load_world
+
+# Evaluated prompts are kept between runs (core.language.llm_engine.prompt_cache_dir): the tests
+# keep theirs in a folder of their own per process, never in the user's cache.
+os.environ["MENTALIST_CACHE_DIR"] = tempfile.mkdtemp(prefix="mentalist-test-cache-")
 
 
 @functools.cache

@@ -429,7 +429,7 @@ def test_every_call_has_a_timeout(backend):
 @needs_model
 @pytest.mark.slow
 def test_a_cold_prompt_falls_back_and_warms_in_the_background():
-    engine = LocalEngine(embedded_model_path(), label="cold")
+    engine = LocalEngine(embedded_model_path(), label="cold", cache_dir=None)  # nothing from earlier runs
     try:
         narrator = LLMNarrator(engine, timeout=120.0)
         snap = sample_snapshots(world("small_house"))[0][0]
@@ -540,3 +540,48 @@ def test_a_session_anticipates_the_arrival_and_records_latencies(tmp_path):
         assert [x.get("latency") for x in saved if x["role"] == "robot"] == [x["latency"] for x in robot]
     finally:
         b.close()
+
+
+@needs_model
+@pytest.mark.slow
+def test_an_evaluated_prompt_is_kept_for_the_next_run(tmp_path):
+    snap = sample_snapshots(world("bookstore"))[0][0]
+    frame = Frame.MECHANISTIC
+
+    def run(expect_load: bool) -> tuple[LocalEngine, str, str, float]:
+        engine = LocalEngine(embedded_model_path(), label="disk", cache_dir=tmp_path)
+        try:
+            narrator = LLMNarrator(engine, timeout=120.0)  # a session's: a cold prompt gets the rules
+            t0 = time.monotonic()
+            narrator.warm(frame, snap)
+            assert engine.wait_idle(120.0)
+            warm_s = time.monotonic() - t0
+            assert (engine.disk_loads, engine.disk_saves) == ((1, 0) if expect_load else (0, 1))
+            utt = narrator.narrate("answer_position", frame, snap, None, random.Random(0))
+            assert not any("warming" in why for _, why in utt.rejected)
+            return engine, utt.text, utt.source, warm_s
+        finally:
+            engine.close()
+
+    _, text_a, source_a, cold_s = run(expect_load=False)
+    (saved,) = tmp_path.glob("*.kv")
+    _, text_b, source_b, warm_s = run(expect_load=True)
+    print(f"\nframe prompt: evaluated in {cold_s:.2f} s, loaded in {warm_s:.3f} s")
+    assert warm_s < cold_s / 4
+    assert (text_b, source_b) == (text_a, source_a)  # the same state: the same words
+    # A damaged file is dropped, and the prompt evaluated (and kept) again.
+    saved.write_bytes(saved.read_bytes()[: saved.stat().st_size // 2])
+    _, text_c, _, _ = run(expect_load=False)
+    assert text_c == text_a and saved.exists()
+
+
+def test_the_prompt_cache_folder_follows_the_environment(monkeypatch, tmp_path):
+    from core.language.llm_engine import prompt_cache_dir
+
+    monkeypatch.setenv("MENTALIST_CACHE_DIR", str(tmp_path / "c"))
+    assert prompt_cache_dir() == tmp_path / "c"
+    monkeypatch.setenv("MENTALIST_CACHE_DIR", "")
+    assert prompt_cache_dir() is None
+    monkeypatch.delenv("MENTALIST_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "x"))
+    assert prompt_cache_dir() == tmp_path / "x" / "mentalist" / "prompts"

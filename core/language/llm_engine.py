@@ -179,6 +179,25 @@ def prepare_openmp() -> None:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
+DEFAULT_CACHE = "default"
+
+
+def prompt_cache_dir() -> Path | None:
+    """Where evaluated prompt prefixes are kept between runs, so that a session's first lines are
+    the model's: ``$MENTALIST_CACHE_DIR``, else ``$XDG_CACHE_HOME/mentalist/prompts`` (by default
+    ``~/.cache/mentalist/prompts``); None (nothing kept) when ``MENTALIST_CACHE_DIR`` is empty.
+
+    A state is ~15 MB per prompt (one per frame, one per world's command prompt) and is keyed by
+    the model file's sha256, the llama.cpp version, the context size and the prompt's tokens, so
+    an edited prompt or another model never finds a stale one. Delete the folder at any time.
+    """
+    env = os.environ.get("MENTALIST_CACHE_DIR")
+    if env is not None:
+        return Path(env).expanduser() if env.strip() else None
+    base = os.environ.get("XDG_CACHE_HOME", "").strip()
+    return (Path(base) if base else Path.home() / ".cache") / "mentalist" / "prompts"
+
+
 def prefix_key(messages: Messages) -> str:
     """A key for the fixed part of a chat (every message but the last)."""
     return hashlib.sha1(json.dumps(list(messages[:-1]), sort_keys=True).encode()).hexdigest()
@@ -246,10 +265,15 @@ class LocalEngine:
         n_threads: int | None = None,
         n_threads_batch: int | None = None,
         label: str = "",
+        cache_dir: Path | str | None = DEFAULT_CACHE,
     ) -> None:
         self.path = Path(path)
         check_gguf(self.path)
         self.label = label or self.path.name
+        self.n_ctx = n_ctx
+        # Evaluated prompt prefixes kept between runs (None: not kept).
+        self.cache_dir = prompt_cache_dir() if cache_dir == DEFAULT_CACHE else (Path(cache_dir) if cache_dir else None)
+        self.disk_loads = self.disk_saves = 0
         # Decoding and prompt evaluation are tuned apart (see default_threads, default_batch_threads).
         self.n_threads = n_threads or default_threads()
         self.n_threads_batch = n_threads_batch or max(self.n_threads, default_batch_threads())
@@ -349,36 +373,101 @@ class LocalEngine:
         the current state is put aside (~14 MB for 600 tokens), and the new
         prefix's state, if one was kept, is restored: the switch costs a copy.
         """
-        import ctypes
-
-        import llama_cpp
-
         key = prefix_key(messages)
         if key == self._state_key:
             return
         llama = self.llama
-        ctx = llama._ctx.ctx
         if self._state_key is not None and llama.n_tokens > 0:
-            size = llama_cpp.llama_state_get_size(ctx)
-            buf = (ctypes.c_uint8 * int(size))()
-            n = llama_cpp.llama_state_get_data(ctx, buf, size)
             self._states.pop(self._state_key, None)
-            self._states[self._state_key] = (bytes(buf)[: int(n)], llama.input_ids[: llama.n_tokens].tolist())
+            self._states[self._state_key] = (self._get_state(), llama.input_ids[: llama.n_tokens].tolist())
             while len(self._states) > self.MAX_STATES:
                 self._states.pop(next(iter(self._states)))
         self._state_key = key
         saved = self._states.get(key)
-        if saved is None:
-            return
-        data, ids = saved
+        if saved is not None and self._set_state(*saved):
+            self.state_switches += 1
+
+    def _get_state(self) -> bytes:
+        """The context's state (the KV cache of what it evaluated) as bytes."""
+        import ctypes
+
+        import llama_cpp
+
+        ctx = self.llama._ctx.ctx
+        size = llama_cpp.llama_state_get_size(ctx)
+        buf = (ctypes.c_uint8 * int(size))()
+        n = llama_cpp.llama_state_get_data(ctx, buf, size)
+        return bytes(buf)[: int(n)]
+
+    def _set_state(self, data: bytes, ids: Sequence[int]) -> bool:
+        """Restore a state from :meth:`_get_state` that holds ``ids``; False (and an empty cache) if it does not fit."""
+        import ctypes
+
+        import llama_cpp
+
+        llama = self.llama
         src = (ctypes.c_uint8 * len(data)).from_buffer_copy(data)
-        if llama_cpp.llama_state_set_data(ctx, src, len(data)) != len(data):
+        if len(ids) > llama.n_ctx() or llama_cpp.llama_state_set_data(llama._ctx.ctx, src, len(data)) != len(data):
             llama.reset()  # a state that does not fit: evaluate from scratch
-            return
+            llama._ctx.kv_cache_seq_rm(-1, 0, -1)
+            return False
         llama.input_ids[: len(ids)] = ids
         llama.n_tokens = len(ids)
         llama._requires_eval = True  # the logits are not part of the saved state
-        self.state_switches += 1
+        return True
+
+    # -- prompt states kept on disk between runs (see prompt_cache_dir)
+    _DISK_MAGIC = b"MENTALIST-KV1\n"
+
+    def _disk_path(self, tokens: Sequence[int]) -> Path | None:
+        if self.cache_dir is None:
+            return None
+        import llama_cpp
+
+        h = hashlib.sha256()
+        h.update(f"{file_sha256(self.path)} {llama_cpp.__version__} {self.n_ctx}\n".encode())
+        h.update(json.dumps(list(map(int, tokens))).encode())
+        return self.cache_dir / f"{h.hexdigest()[:40]}.kv"
+
+    def _save_disk(self, tokens: Sequence[int]) -> None:
+        """Keep the state (which holds exactly ``tokens``) for the next run; a failure only costs time."""
+        path = self._disk_path(tokens)
+        if path is None or path.exists():
+            return
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            ids = json.dumps(list(map(int, tokens))).encode()
+            tmp = path.with_suffix(f".tmp{os.getpid()}")
+            with open(tmp, "wb") as f:
+                f.write(self._DISK_MAGIC + len(ids).to_bytes(4, "little") + ids + self._get_state())
+            os.replace(tmp, path)
+            self.disk_saves += 1
+        except OSError:
+            with contextlib.suppress(OSError, UnboundLocalError):
+                tmp.unlink()
+
+    def _load_disk(self, tokens: Sequence[int]) -> bool:
+        """Restore the state of ``tokens`` kept by an earlier run; a damaged file is removed."""
+        path = self._disk_path(tokens)
+        if path is None or not path.is_file():
+            return False
+        try:
+            blob = path.read_bytes()
+            head = len(self._DISK_MAGIC)
+            if blob[:head] != self._DISK_MAGIC:
+                raise ValueError("not a prompt state")
+            n = int.from_bytes(blob[head : head + 4], "little")
+            ids = json.loads(blob[head + 4 : head + 4 + n])
+            if ids != list(map(int, tokens)):
+                raise ValueError("another prompt")
+            if not self._set_state(blob[head + 4 + n :], ids):
+                raise ValueError("a state this context cannot take")
+        except (OSError, ValueError):
+            with contextlib.suppress(OSError):
+                path.unlink()
+            return False
+        self.disk_loads += 1
+        return True
 
     def is_cached(self, messages: Messages) -> bool:
         """Whether the fixed prefix of ``messages`` is evaluated already (a call costs its variable part only)."""
@@ -442,7 +531,10 @@ class LocalEngine:
             return job.stopped() or self._waiting > 0 or self._closed
 
         fixed = llama.tokenize(text[:at].encode("utf-8"), add_bos=False, special=True)
-        self._extend(fixed, give_way, self.WARM_CHUNK)
+        if self._common_prefix(fixed) < len(fixed):
+            self._load_disk(fixed)  # evaluated by an earlier run: milliseconds instead of seconds
+        if self._extend(fixed, give_way, self.WARM_CHUNK) and self._common_prefix(fixed) == len(fixed):
+            self._save_disk(fixed)
         if self._common_prefix(fixed) < len(fixed):
             return False
         if head:
