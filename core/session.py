@@ -508,6 +508,10 @@ class SessionCore:
             self._deliberate([Event(self.time, "frame_changed", {"frame": new.value, "cause": cause})])
             self._record_json("/frame", {"t": self.time, "frame": new.value, "cause": cause})
             self._emit(SessionEvent("frame", self.time, {"frame": new.value, "cause": cause}))
+            warm = getattr(self.language, "warm", None)
+            if warm is not None and self.narration_handler is not None:
+                with contextlib.suppress(Exception):
+                    warm(self.world, new, self.snapshot())  # the new frame's prompt, in the background
             self.anticipate()
         return new
 

@@ -523,6 +523,11 @@ def test_a_session_anticipates_the_arrival_and_records_latencies(tmp_path):
             assert await session.wait_until(lambda: core.robot.navigator.active, 5.0)
             await session.wait_until(lambda: not core.robot.navigator.active, 120.0)
             await session.say("Where are you?")
+            switched = b.narrator.messages("answer_position", Frame.TELEOLOGICAL, core.snapshot())
+            assert not engine.is_cached(switched)
+            core.set_frame("teleological")  # the new frame's prompt is evaluated at the switch
+            assert await asyncio.to_thread(engine.wait_idle, 120.0)
+            assert engine.is_cached(switched)
         finally:
             await session.stop()
 
