@@ -20,6 +20,7 @@ import tomllib
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 from core.bench import Figure, figure
 from core.language.model import Decision, Frame, NavState, PoseState, Snapshot, TargetState
@@ -188,29 +189,24 @@ def bench_language(quick: bool = False) -> list[Figure]:
     g = "language"
     rss0 = _rss_mb()
     # A prompt cache of its own, empty at start: "cold" figures are evaluations, every run.
-    with tempfile.TemporaryDirectory(prefix="mentalist-bench-cache-") as cache:
-        saved = os.environ.get("MENTALIST_CACHE_DIR")
-        os.environ["MENTALIST_CACHE_DIR"] = cache
+    with (
+        tempfile.TemporaryDirectory(prefix="mentalist-bench-cache-") as cache,
+        mock.patch.dict(os.environ, {"MENTALIST_CACHE_DIR": cache}),
+    ):
+        t0 = time.perf_counter()
         try:
-            t0 = time.perf_counter()
-            try:
-                backend = make_backend("embedded", decision_timeout=60.0, narration_timeout=60.0)
-            except BackendError as exc:
-                print(f"language benchmark skipped: {exc}")
-                return []
-            load_s = time.perf_counter() - t0
-            figs = [figure(g, "backend load (model, sha256)", load_s, "s")]
-            try:
-                figs += _bench(backend, quick, rss0)
-            finally:
-                backend.close()
-            if not quick:
-                figs += _session_first_tokens()
+            backend = make_backend("embedded", decision_timeout=60.0, narration_timeout=60.0)
+        except BackendError as exc:
+            print(f"language benchmark skipped: {exc}")
+            return []
+        load_s = time.perf_counter() - t0
+        figs = [figure(g, "backend load (model, sha256)", load_s, "s")]
+        try:
+            figs += _bench(backend, quick, rss0)
         finally:
-            if saved is None:
-                os.environ.pop("MENTALIST_CACHE_DIR", None)
-            else:
-                os.environ["MENTALIST_CACHE_DIR"] = saved
+            backend.close()
+        if not quick:
+            figs += _session_first_tokens()
     return figs
 
 

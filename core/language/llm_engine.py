@@ -531,12 +531,12 @@ class LocalEngine:
             return job.stopped() or self._waiting > 0 or self._closed
 
         fixed = llama.tokenize(text[:at].encode("utf-8"), add_bos=False, special=True)
-        if self._common_prefix(fixed) < len(fixed):
-            self._load_disk(fixed)  # evaluated by an earlier run: milliseconds instead of seconds
-        if self._extend(fixed, give_way, self.WARM_CHUNK) and self._common_prefix(fixed) == len(fixed):
+        # Evaluated by an earlier run: milliseconds instead of seconds.
+        if self._common_prefix(fixed) < len(fixed) and not self._load_disk(fixed):
+            self._extend(fixed, give_way, self.WARM_CHUNK)
+            if self._common_prefix(fixed) < len(fixed):
+                return False  # gave way to a call: taken up again after it
             self._save_disk(fixed)
-        if self._common_prefix(fixed) < len(fixed):
-            return False
         if head:
             tokens = llama.tokenize(text[: at + len(head)].encode("utf-8"), add_bos=False, special=True)
             self.speculated += self._extend(tokens, give_way, self.SPECULATE_CHUNK)
