@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import atexit
 import functools
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -13,7 +15,8 @@ from core.world import World, load_world
 
 # Evaluated prompts are kept between runs (core.language.llm_engine.prompt_cache_dir): the tests
 # keep theirs in a folder of their own per process, never in the user's cache.
-os.environ["MENTALIST_CACHE_DIR"] = tempfile.mkdtemp(prefix="mentalist-test-cache-")
+os.environ["MENTALIST_CACHE_DIR"] = _CACHE = tempfile.mkdtemp(prefix="mentalist-test-cache-")
+atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
 
 
 @functools.cache
