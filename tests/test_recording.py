@@ -355,7 +355,9 @@ def test_sigkill_leaves_a_readable_file(tmp_path: Path) -> None:
     assert stream.report.truncated and not stream.report.complete
     assert stream.report.last_t is not None and stream.report.last_t >= 2.5 - 1.0
     odom = [m for m in msgs if m.topic == "/odom"]
-    assert odom and all(m.msg.pose.pose.position.x == pytest.approx(m.t) for m in odom)
+    # Log times are whole nanoseconds: the first message, written within a microsecond of the start,
+    # has a time whose relative rounding is far above approx's default 1e-6.
+    assert odom and all(m.msg.pose.pose.position.x == pytest.approx(m.t, abs=1e-9) for m in odom)
     assert {m.topic for m in msgs} == {"/odom", "/cmd_vel", "/scan"}
     assert read_metadata(path) == {"run": "kill"}
 
