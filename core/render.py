@@ -39,7 +39,7 @@ TARGET: Color = (20, 150, 70)
 LABEL: Color = (40, 40, 40)
 WAYPOINT: Color = (120, 120, 120)
 ROBOT_RADIUS = 0.17  # m: about the Waffle's footprint (0.281 x 0.306 m)
-STILL_EPS = 1e-4  # m and rad: a pose this close to the last one reuses the last camera image
+STILL_EPS = 1e-4  # m and rad: the front camera's pose grid; poses in one cell share an image
 
 
 def yuv_size(size: Sequence[int]) -> tuple[int, int]:
@@ -273,31 +273,32 @@ class FrontCamera:
         self._p = p
         pos, _ = p.getBasePositionAndOrientation(self.sim.robot, physicsClientId=self.sim.client)
         self._z = pos[2]  # the height the robot settled at on its wheels
-        self._last: tuple[float, float, float] | None = None
+        self._last: tuple[int, int, int] | None = None  # the grid pose of self._image
         self._image: np.ndarray | None = None
         self.rendered = 0
         self.render_s = 0.0
 
     def render(self, x: float, y: float, yaw: float) -> np.ndarray:
-        """The RGB image (H x W x 3 uint8) the camera sees with the robot at (x, y, yaw)."""
-        last = self._last
-        if (
-            self._image is not None
-            and last is not None
-            and abs(x - last[0]) < STILL_EPS
-            and abs(y - last[1]) < STILL_EPS
-            and abs(yaw - last[2]) < STILL_EPS
-        ):
-            return self._image  # the robot stands still: the same picture, without a render
+        """The RGB image (H x W x 3 uint8) the camera sees with the robot at (x, y, yaw).
+
+        The pose is rounded to a grid of STILL_EPS first, so that the image is a function of
+        the pose alone: a robot standing still (its pose jitters by less than that) reuses
+        the last image without a render, and the same pose gives the same image whatever was
+        rendered before it (render workers that split the frames make the same video).
+        """
+        key = (round(x / STILL_EPS), round(y / STILL_EPS), round(yaw / STILL_EPS))
+        if self._image is not None and key == self._last:
+            return self._image
         p = self._p
         t0 = time.perf_counter()
+        qx, qy, qyaw = (k * STILL_EPS for k in key)
         p.resetBasePositionAndOrientation(
-            self.sim.robot, [x, y, self._z], p.getQuaternionFromEuler([0, 0, yaw]), physicsClientId=self.sim.client
+            self.sim.robot, [qx, qy, self._z], p.getQuaternionFromEuler([0, 0, qyaw]), physicsClientId=self.sim.client
         )
         self._image = self.sim.camera_image(self.width, self.height)
         self.render_s += time.perf_counter() - t0
         self.rendered += 1
-        self._last = (x, y, yaw)
+        self._last = key
         return self._image
 
     def close(self) -> None:

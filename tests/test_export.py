@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import av
+import numpy as np
 import pytest
 
 from core.audit_cli import audit_recording
@@ -173,6 +174,41 @@ def test_workers_and_in_process_rendering_give_the_same_video(
             tmp_path / b["folder"] / "front_view.mp4"
         )
         assert sha256_file(out / a["folder"] / "plan_view.mp4") == sha256_file(tmp_path / b["folder"] / "plan_view.mp4")
+
+
+def test_a_creeping_robot_gets_the_same_front_images_from_workers_and_in_process() -> None:
+    """Poses that move by less than the camera's still threshold per frame: the image of a pose
+    must not depend on what the same renderer drew before (the workers each see every other block)."""
+    from core.export import FRONT_BLOCK, _FrontFrames
+    from core.render import STILL_EPS, FrontCamera
+    from core.world import load_world
+
+    world = load_world("small_house")
+    n = 4 * FRONT_BLOCK
+    step = 0.4 * STILL_EPS
+    poses = np.column_stack([0.1 + step * np.arange(n), np.zeros(n), step * np.arange(n)])
+    images = {}
+    for workers in (0, 2):
+        front = _FrontFrames(world, "small_house", SIZE, workers, [poses])
+        try:
+            images[workers] = [im.copy() for im in front.frames(poses)]
+        finally:
+            front.close()
+        assert front.failed is None
+    assert len(images[0]) == len(images[2]) == n
+    assert all(np.array_equal(a, b) for a, b in zip(images[0], images[2], strict=True))
+    camera = FrontCamera(world, *SIZE)
+    try:
+        for pose in poses:
+            camera.render(*pose)
+        assert camera.rendered < n  # poses a fraction of the grid apart share images
+        again = FrontCamera(world, *SIZE)
+        try:
+            assert np.array_equal(again.render(*poses[-1]), camera.render(*poses[-1]))
+        finally:
+            again.close()
+    finally:
+        camera.close()
 
 
 def test_a_failing_worker_leaves_its_frames_to_the_main_process(
