@@ -570,7 +570,9 @@ def test_an_evaluated_prompt_is_kept_for_the_next_run(tmp_path):
 
     _, text_a, source_a, cold_s = run(expect_load=False)
     (saved,) = tmp_path.glob("*.kv")
+    os.utime(saved, (1e9, 1e9))  # long unused...
     _, text_b, source_b, warm_s = run(expect_load=True)
+    assert saved.stat().st_mtime > time.time() - 600  # ...and used again: the last to be pruned
     print(f"\nframe prompt: evaluated in {cold_s:.2f} s, loaded in {warm_s:.3f} s")
     assert warm_s < cold_s / 4
     assert (text_b, source_b) == (text_a, source_a)  # the same state: the same words
@@ -578,6 +580,40 @@ def test_an_evaluated_prompt_is_kept_for_the_next_run(tmp_path):
     saved.write_bytes(saved.read_bytes()[: saved.stat().st_size // 2])
     _, text_c, _, _ = run(expect_load=False)
     assert text_c == text_a and saved.exists()
+
+
+def test_the_prompt_cache_keeps_the_most_recently_used_states_within_its_limit(monkeypatch, tmp_path):
+    from core.language.llm_engine import CACHE_MAX_MB, STALE_TMP_S, prompt_cache_limit, prune_prompt_cache
+
+    mb = 2**20
+    states = []
+    for i in range(5):  # 1 MB each, a.kv the least recently used
+        path = tmp_path / f"{'abcde'[i]}.kv"
+        path.write_bytes(b"x" * mb)
+        os.utime(path, (1e9 + i, 1e9 + i))
+        states.append(path)
+    dead = tmp_path / "f.tmp123"  # half-written by a process that died
+    dead.write_bytes(b"x")
+    os.utime(dead, (time.time() - 2 * STALE_TMP_S,) * 2)
+    writing = tmp_path / "g.tmp456"  # being written now
+    writing.write_bytes(b"x")
+    other = tmp_path / "notes.txt"  # not ours
+    other.write_text("kept")
+    # The state just saved stays even when it is the oldest; the others go oldest first.
+    removed = prune_prompt_cache(tmp_path, 3 * mb, keep=states[0])
+    assert sorted(removed) == sorted([states[1], states[2], dead])
+    assert {p.name for p in tmp_path.iterdir()} == {"a.kv", "d.kv", "e.kv", "g.tmp456", "notes.txt"}
+    assert prune_prompt_cache(tmp_path, 3 * mb) == []  # fits: nothing to do
+    assert prune_prompt_cache(tmp_path, 0) == [states[0], states[3], states[4]]
+    assert prune_prompt_cache(tmp_path / "missing", 0) == []
+
+    monkeypatch.setenv("MENTALIST_CACHE_MAX_MB", "1.5")
+    assert prompt_cache_limit() == int(1.5 * mb)
+    for bad in ("lots", "-1", "nan", "inf"):
+        monkeypatch.setenv("MENTALIST_CACHE_MAX_MB", bad)
+        assert prompt_cache_limit() == CACHE_MAX_MB * mb
+    monkeypatch.delenv("MENTALIST_CACHE_MAX_MB")
+    assert prompt_cache_limit() == CACHE_MAX_MB * mb
 
 
 def test_the_prompt_cache_folder_follows_the_environment(monkeypatch, tmp_path):

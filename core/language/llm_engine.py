@@ -18,6 +18,7 @@ import hashlib
 import importlib.util
 import itertools
 import json
+import math
 import os
 import queue
 import socket
@@ -189,13 +190,61 @@ def prompt_cache_dir() -> Path | None:
 
     A state is ~15 MB per prompt (one per frame, one per world's command prompt) and is keyed by
     the model file's sha256, the llama.cpp version, the context size and the prompt's tokens, so
-    an edited prompt or another model never finds a stale one. Delete the folder at any time.
+    an edited prompt or another model never finds a stale one. The least recently used states
+    go when the folder outgrows :func:`prompt_cache_limit`. Delete the folder at any time.
     """
     env = os.environ.get("MENTALIST_CACHE_DIR")
     if env is not None:
         return Path(env).expanduser() if env.strip() else None
     base = os.environ.get("XDG_CACHE_HOME", "").strip()
     return (Path(base) if base else Path.home() / ".cache") / "mentalist" / "prompts"
+
+
+CACHE_MAX_MB = 2048  # the prompt cache's default size limit (a 3B model's prompt state is ~100 MB)
+
+
+def prompt_cache_limit() -> int:
+    """The prompt cache's size limit in bytes: ``$MENTALIST_CACHE_MAX_MB``, else CACHE_MAX_MB
+    (as does a value that is not a number of megabytes, 0 or more)."""
+    try:
+        mb = float(os.environ.get("MENTALIST_CACHE_MAX_MB", CACHE_MAX_MB))
+    except ValueError:
+        mb = CACHE_MAX_MB
+    if not math.isfinite(mb) or mb < 0:
+        mb = CACHE_MAX_MB
+    return int(mb * 2**20)
+
+
+STALE_TMP_S = 3600.0  # a half-written state this old was left by a process that died
+
+
+def prune_prompt_cache(folder: Path, limit: int, keep: Path | None = None) -> list[Path]:
+    """Remove the least recently used states of ``folder`` until the rest fit in ``limit`` bytes
+    (a state loaded or saved is marked used), and half-written ones left by a dead process.
+    ``keep`` (the state just saved) stays whatever its size. Returns what was removed."""
+    removed = []
+    now = time.time()
+    states = []
+    with contextlib.suppress(OSError):
+        for path in folder.iterdir():
+            with contextlib.suppress(OSError):
+                st = path.stat()
+                if path.suffix == ".kv":
+                    states.append((st.st_mtime, st.st_size, path))
+                elif path.suffix.startswith(".tmp") and now - st.st_mtime > STALE_TMP_S:
+                    path.unlink()
+                    removed.append(path)
+    total = sum(size for _, size, _ in states)
+    for _, size, path in sorted(states, key=lambda s: (s[0], s[2].name)):  # oldest first
+        if total <= limit:
+            break
+        if path == keep:
+            continue
+        with contextlib.suppress(OSError):
+            path.unlink()
+            removed.append(path)
+            total -= size
+    return removed
 
 
 def prefix_key(messages: Messages) -> str:
@@ -442,6 +491,7 @@ class LocalEngine:
                 f.write(self._DISK_MAGIC + len(ids).to_bytes(4, "little") + ids + self._get_state())
             os.replace(tmp, path)
             self.disk_saves += 1
+            prune_prompt_cache(path.parent, prompt_cache_limit(), keep=path)
         except OSError:
             with contextlib.suppress(OSError, UnboundLocalError):
                 tmp.unlink()
@@ -466,6 +516,8 @@ class LocalEngine:
             with contextlib.suppress(OSError):
                 path.unlink()
             return False
+        with contextlib.suppress(OSError):
+            os.utime(path)  # used: the last to go when the cache outgrows its limit
         self.disk_loads += 1
         return True
 
