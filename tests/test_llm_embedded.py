@@ -582,6 +582,52 @@ def test_an_evaluated_prompt_is_kept_for_the_next_run(tmp_path):
     assert text_c == text_a and saved.exists()
 
 
+@needs_model
+@pytest.mark.slow
+def test_prepare_keeps_the_prompts_a_later_session_starts_with(monkeypatch, tmp_path, capsys):
+    from tui.cli import main
+
+    monkeypatch.setenv("MENTALIST_CACHE_DIR", str(tmp_path))
+    args = ["prepare", "--llm", "embedded", "--world", "bookstore", "--frames", "mechanistic,design", "--json"]
+    assert main(args) == 0
+    rows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [(r["world"], r["frame"]) for r in rows] == [("bookstore", "mechanistic"), ("bookstore", "teleological")]
+    # The mechanistic prompt and the world's command prompt, then the teleological prompt.
+    assert [(r["loaded"], r["saved"]) for r in rows] == [(0, 2), (0, 1)]
+    assert len(list(tmp_path.glob("*.kv"))) == 3
+    assert main(args) == 0  # a second time: loaded, nothing evaluated
+    rows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [(r["loaded"], r["saved"]) for r in rows] == [(2, 0), (1, 0)]
+
+    # A session's own warm-up, with its own snapshot, finds them all on disk.
+    b = make_backend("embedded")
+    try:
+        (engine,) = b.engines
+        for frame in (Frame.MECHANISTIC, Frame.TELEOLOGICAL):
+            b.warm(world("bookstore"), frame, sample_snapshots(world("bookstore"))[1][0])
+            assert engine.wait_idle(60.0)
+        assert (engine.disk_loads, engine.disk_saves) == (3, 0)
+    finally:
+        b.close()
+
+
+def test_prepare_says_what_it_cannot_do(monkeypatch, capsys):
+    from tui.cli import main
+
+    assert main(["prepare", "--llm", "rules"]) == 0
+    assert "nothing to prepare" in capsys.readouterr().out
+    assert main(["prepare", "--llm", "rules", "--world", "atlantis"]) == 2
+    assert "unknown world 'atlantis'" in capsys.readouterr().err
+    assert main(["prepare", "--llm", "rules", "--frames", "poetic"]) == 2
+    assert "unknown frame 'poetic'" in capsys.readouterr().err
+    assert main(["prepare", "--llm", "gguf:/no/such/model.gguf"]) == 2
+    assert "model file not found" in capsys.readouterr().err
+    if HAVE_MODEL:
+        monkeypatch.setenv("MENTALIST_CACHE_DIR", "")
+        assert main(["prepare", "--llm", "embedded"]) == 2
+        assert "prompt cache is off" in capsys.readouterr().err
+
+
 def test_the_prompt_cache_keeps_the_most_recently_used_states_within_its_limit(monkeypatch, tmp_path):
     from core.language.llm_engine import CACHE_MAX_MB, STALE_TMP_S, prompt_cache_limit, prune_prompt_cache
 

@@ -301,6 +301,45 @@ def cmd_audit(args: argparse.Namespace) -> int:
     return 0 if report.get("ok") else 1
 
 
+def cmd_prepare(args: argparse.Namespace) -> int:
+    from core.language.backends import BackendError, make_backend
+    from core.language.model import Frame
+    from core.world import world_names
+
+    worlds = [_world(name) for name in (args.world or world_names())]
+    try:
+        frames = [Frame.parse(f) for f in args.frames.split(",") if f.strip()]
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        backend = make_backend(args.llm)
+    except BackendError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        caches = {getattr(e, "cache_dir", None) for e in backend.engines if hasattr(e, "disk_loads")}
+        if not caches:
+            print(f"{backend.describe()}: nothing to prepare (only an in-process model evaluates its prompts ahead)")
+            return 0
+        if None in caches:
+            raise UsageError("the prompt cache is off (MENTALIST_CACHE_DIR is set empty): nothing would be kept")
+        print(f"{backend.describe()}: prompts kept in {', '.join(sorted(map(str, caches)))}")
+        rows = []
+        for world in worlds:
+            for row in backend.prepare(world, frames):
+                rows.append(row)
+                done = f"{row.saved} evaluated and kept" if row.saved else "ready"
+                if row.loaded:
+                    done += f", {row.loaded} loaded" if row.saved else f" ({row.loaded} loaded)"
+                print(f"  {row.world:<12} {row.frame.value:<13} {done:<32} {row.seconds:6.2f} s", flush=True)
+        if args.json:
+            print(json.dumps([{**vars(r), "frame": r.frame.value} for r in rows]))
+    except TimeoutError as exc:
+        raise UsageError(str(exc)) from None
+    finally:
+        backend.close()
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from core.bench import run_benchmarks
     from tui.bench_app import bench_app
@@ -388,6 +427,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("source", help="a recording (.mcap) or a transcript (.jsonl)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_audit)
+
+    p = sub.add_parser(
+        "prepare", help="evaluate a model's session prompts once and keep them, so first lines are the model's"
+    )
+    p.add_argument("--world", action="append", help="a world (repeatable; default: every world)")
+    p.add_argument("--frames", default="intentional,teleological,mechanistic")
+    p.add_argument("--llm", default="auto", help="language backend: auto (default) | embedded | gguf:PATH")
+    p.add_argument("--json", action="store_true", help="also print the rows as JSON")
+    p.set_defaults(func=cmd_prepare)
 
     p = sub.add_parser("bench", help="run the benchmarks and print each figure beside its target")
     p.add_argument("--json", action="store_true")

@@ -95,12 +95,69 @@ class Backend:
             with contextlib.suppress(Exception):
                 self.narrator.anticipate(situation, frame, snapshot)
 
+    def prepare(self, world: Any, frames: Any = tuple(Frame), timeout: float = 600.0) -> list[PreparedPrompts]:
+        """Evaluate, and keep on disk, the prompts a session in ``world`` starts with (each of
+        ``frames``' narrator prompt, then the world's command prompt), one frame at a time, so
+        that even the first session's first lines are the model's (see
+        ``llm_engine.prompt_cache_dir``). Only an in-process model has prompts to prepare:
+        otherwise an empty list. Raises TimeoutError after ``timeout`` seconds for one frame.
+        """
+        import time
+
+        local = [e for e in self.engines if hasattr(e, "disk_loads")]
+        if not local:
+            return []
+        snapshot = at_rest(world)
+        out = []
+        for frame in frames:
+            before = [(e.disk_loads, e.disk_saves) for e in local]
+            t0 = time.monotonic()
+            self.warm(world, frame, snapshot)
+            for engine in local:
+                if not engine.wait_idle(timeout):
+                    raise TimeoutError(f"preparing the {Frame(frame).value} prompts took over {timeout:.0f} s")
+            loaded = sum(e.disk_loads - b[0] for e, b in zip(local, before, strict=True))
+            saved = sum(e.disk_saves - b[1] for e, b in zip(local, before, strict=True))
+            out.append(PreparedPrompts(world.name, Frame(frame), time.monotonic() - t0, loaded, saved))
+        return out
+
     def close(self) -> None:
         """Stop the model threads and free the models; idempotent."""
         for engine in self.engines:
             with contextlib.suppress(Exception):
                 engine.close()
         self.engines = []
+
+
+@dataclass(frozen=True)
+class PreparedPrompts:
+    """What :meth:`Backend.prepare` did for one world and frame: prompts loaded from the disk
+    cache and prompts evaluated and saved to it (a prompt in memory already counts in neither)."""
+
+    world: str
+    frame: Frame
+    seconds: float
+    loaded: int
+    saved: int
+
+
+def at_rest(world: Any) -> Snapshot:
+    """The snapshot of a robot at ``world``'s spawn with no goal: what a session starts from."""
+    from core.language.model import NavState, PoseState
+
+    spawn = world.spawn
+    return Snapshot(
+        t=0.0,
+        world=world.name,
+        pose=PoseState(spawn.x, spawn.y, spawn.yaw),
+        confidence=1.0,
+        position_source="odometry",
+        target=None,
+        nav=NavState("IDLE"),
+        cmd_vel_linear=0.0,
+        cmd_vel_angular=0.0,
+        places=tuple(w.name for w in world.waypoints),
+    )
 
 
 def _rules(notes: list[str] | None = None) -> Backend:

@@ -284,7 +284,8 @@ def _cold(engine: Engine, messages: Messages, wait: bool, notices: Notices, labe
     engine.prefetch(messages)  # type: ignore[attr-defined]
     notices.failure(
         f"cold-{prefix_key(messages)}",
-        f"{label}: evaluating a new prompt in the background; the rules answer meanwhile",
+        f"{label}: evaluating a new prompt in the background; the rules answer meanwhile"
+        " (`mentalist prepare` evaluates a session's prompts ahead, once)",
     )
     return True
 
