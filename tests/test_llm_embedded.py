@@ -620,6 +620,8 @@ def test_prepare_says_what_it_cannot_do(monkeypatch, capsys):
     assert "unknown world 'atlantis'" in capsys.readouterr().err
     assert main(["prepare", "--llm", "rules", "--frames", "poetic"]) == 2
     assert "unknown frame 'poetic'" in capsys.readouterr().err
+    assert main(["prepare", "--llm", "rules", "--frames", ","]) == 2
+    assert "names no frame" in capsys.readouterr().err
     assert main(["prepare", "--llm", "gguf:/no/such/model.gguf"]) == 2
     assert "model file not found" in capsys.readouterr().err
     if HAVE_MODEL:

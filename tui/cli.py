@@ -311,18 +311,21 @@ def cmd_prepare(args: argparse.Namespace) -> int:
         frames = [Frame.parse(f) for f in args.frames.split(",") if f.strip()]
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if not frames:
+        raise UsageError("--frames names no frame: give intentional, teleological and/or mechanistic")
     try:
         backend = make_backend(args.llm)
     except BackendError as exc:
         raise UsageError(str(exc)) from None
     try:
-        caches = {getattr(e, "cache_dir", None) for e in backend.engines if hasattr(e, "disk_loads")}
+        caches = {e.cache_dir for e in backend.local_engines()}
         if not caches:
             print(f"{backend.describe()}: nothing to prepare (only an in-process model evaluates its prompts ahead)")
             return 0
         if None in caches:
             raise UsageError("the prompt cache is off (MENTALIST_CACHE_DIR is set empty): nothing would be kept")
-        print(f"{backend.describe()}: prompts kept in {', '.join(sorted(map(str, caches)))}")
+        if not args.json:
+            print(f"{backend.describe()}: prompts kept in {', '.join(sorted(map(str, caches)))}")
         rows = []
         for world in worlds:
             for row in backend.prepare(world, frames):
@@ -330,7 +333,8 @@ def cmd_prepare(args: argparse.Namespace) -> int:
                 done = f"{row.saved} evaluated and kept" if row.saved else "ready"
                 if row.loaded:
                     done += f", {row.loaded} loaded" if row.saved else f" ({row.loaded} loaded)"
-                print(f"  {row.world:<12} {row.frame.value:<13} {done:<32} {row.seconds:6.2f} s", flush=True)
+                if not args.json:
+                    print(f"  {row.world:<12} {row.frame.value:<13} {done:<32} {row.seconds:6.2f} s", flush=True)
         if args.json:
             print(json.dumps([{**vars(r), "frame": r.frame.value} for r in rows]))
     except TimeoutError as exc:
@@ -434,7 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--world", action="append", help="a world (repeatable; default: every world)")
     p.add_argument("--frames", default="intentional,teleological,mechanistic")
     p.add_argument("--llm", default="auto", help="language backend: auto (default) | embedded | gguf:PATH")
-    p.add_argument("--json", action="store_true", help="also print the rows as JSON")
+    p.add_argument("--json", action="store_true", help="print the rows as JSON")
     p.set_defaults(func=cmd_prepare)
 
     p = sub.add_parser("bench", help="run the benchmarks and print each figure beside its target")

@@ -95,6 +95,12 @@ class Backend:
             with contextlib.suppress(Exception):
                 self.narrator.anticipate(situation, frame, snapshot)
 
+    def local_engines(self) -> list[Any]:
+        """The in-process models (llama.cpp) among the engines: those that evaluate prompts ahead."""
+        from core.language.llm_engine import LocalEngine
+
+        return [e for e in self.engines if isinstance(e, LocalEngine)]
+
     def prepare(self, world: Any, frames: Any = tuple(Frame), timeout: float = 600.0) -> list[PreparedPrompts]:
         """Evaluate, and keep on disk, the prompts a session in ``world`` starts with (each of
         ``frames``' narrator prompt, then the world's command prompt), one frame at a time, so
@@ -104,7 +110,7 @@ class Backend:
         """
         import time
 
-        local = [e for e in self.engines if hasattr(e, "disk_loads")]
+        local = self.local_engines()
         if not local:
             return []
         snapshot = at_rest(world)
