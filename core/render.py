@@ -50,12 +50,54 @@ def yuv_size(size: Sequence[int]) -> tuple[int, int]:
     return w, h
 
 
+# x264's instruction sets up to AVX2, as x264 names them, after the /proc/cpuinfo flag of each.
+_X264_UP_TO_AVX2 = (
+    ("sse", "MMX2"),
+    ("sse", "SSE"),
+    ("sse2", "SSE2"),
+    ("ssse3", "SSSE3"),
+    ("sse4_1", "SSE4"),
+    ("sse4_2", "SSE4.2"),
+    ("abm", "LZCNT"),
+    ("avx", "AVX"),
+    ("fma", "FMA3"),
+    ("bmi1", "BMI1"),
+    ("bmi2", "BMI2"),
+    ("avx2", "AVX2"),
+)
+
+
+def x264_asm(cpuinfo: str | None = None) -> str | None:
+    """The ``asm`` x264 parameter that keeps its output deterministic on this CPU, or None for
+    x264's own choice.
+
+    On a CPU with AVX-512, x264 (the build PyAV ships) uses AVX-512 code whose output varies
+    from one encode to the next: on the development machine (a Xeon with AVX-512 under a
+    hypervisor) the same frames encoded 25 times in one process gave 3 to 4 different files,
+    and a quarter of the videos differed in a few frames. Capped at AVX2, 100 encodes gave one
+    file, the one the AVX-512 code gives most of the time. Elsewhere x264 chooses.
+    """
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            return None
+    line = next((ln for ln in cpuinfo.splitlines() if ln.split(":")[0].strip() == "flags"), "")
+    flags = set(line.partition(":")[2].split())
+    if "avx512f" not in flags:
+        return None
+    return ",".join([name for flag, name in _X264_UP_TO_AVX2 if flag in flags] + ["Cache64"])
+
+
+_x264_asm = cache(x264_asm)  # this machine's, read once
+
+
 class VideoWriter:
     """An H.264 (libx264, yuv420p) MP4 written one RGB frame at a time.
 
     Frames of another size than the video's are scaled by swscale (bilinear). ``threads=1``
-    keeps the encoder on one core (the other renders the other view) and its output
-    deterministic.
+    keeps the encoder on one core (the other renders the other view) and, with
+    :func:`x264_asm`, its output deterministic.
     """
 
     def __init__(
@@ -75,9 +117,11 @@ class VideoWriter:
         self.width, self.height = yuv_size(size)
         # faststart puts the index first: online studies stream the stimuli.
         self._container = av.open(str(self.path), mode="w", options={"movflags": "+faststart"})
-        stream = self._container.add_stream(
-            "libx264", rate=self.fps, options={"crf": str(crf), "preset": preset, "threads": str(threads)}
-        )
+        options = {"crf": str(crf), "preset": preset, "threads": str(threads)}
+        asm = _x264_asm()
+        if asm:
+            options["x264-params"] = f"asm={asm}"
+        stream = self._container.add_stream("libx264", rate=self.fps, options=options)
         stream.width, stream.height = self.width, self.height
         stream.pix_fmt = "yuv420p"
         stream.codec_context.time_base = Fraction(1, self.fps)

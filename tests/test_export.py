@@ -211,6 +211,42 @@ def test_a_creeping_robot_gets_the_same_front_images_from_workers_and_in_process
         camera.close()
 
 
+def test_the_same_frames_encode_to_the_same_file(tmp_path: Path) -> None:
+    """libx264 through PyAV, as the export runs it: one input, one output, every time. Without
+    x264_asm, on this machine's AVX-512 CPU, 20 encodes of such a clip gave 1 to 4 different
+    files, varying from run to run (so this can pass without the cap, but not fail with it)."""
+    from core.render import FrontCamera, VideoWriter
+    from core.world import load_world
+
+    camera = FrontCamera(load_world("small_house"), SIZE[0] // 2, SIZE[1] // 2)
+    try:  # the robot turning on the spot, then driving slowly: front-view frames, upscaled as there
+        clips = {
+            "turn": [camera.render(0.3, -0.2, 0.1 * k).copy() for k in range(55)],
+            "slow": [camera.render(0.3 + 0.01 * k, -0.2, 0.0).copy() for k in range(55)],
+        }
+    finally:
+        camera.close()
+    for name, frames in clips.items():
+        digests = set()
+        for i in range(12):
+            with VideoWriter(tmp_path / f"{name}{i}.mp4", FPS, SIZE) as writer:
+                for frame in frames:
+                    writer.write(frame)
+            digests.add(sha256_file(tmp_path / f"{name}{i}.mp4"))
+        assert len(digests) == 1, name
+
+
+def test_x264_is_kept_below_avx512_where_the_cpu_has_it() -> None:
+    from core.render import x264_asm
+
+    xeon = "processor : 0\nflags\t\t: fpu sse sse2 ssse3 fma sse4_1 sse4_2 avx abm bmi1 avx2 bmi2 avx512f avx512bw\n"
+    assert x264_asm(xeon) == "MMX2,SSE,SSE2,SSSE3,SSE4,SSE4.2,LZCNT,AVX,FMA3,BMI1,BMI2,AVX2,Cache64"
+    assert x264_asm(xeon.replace(" bmi2", "")).endswith("BMI1,AVX2,Cache64")  # only what the CPU has
+    assert x264_asm(xeon.replace(" avx512f", "")) is None  # no AVX-512: x264 chooses
+    assert x264_asm("") is None  # no flags line (not x86 Linux)
+    assert x264_asm("processor : 0\nFeatures : fp asimd\n") is None  # an ARM CPU
+
+
 def test_a_failing_worker_leaves_its_frames_to_the_main_process(
     source: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
