@@ -73,9 +73,11 @@ def x264_asm(cpuinfo: str | None = None) -> str | None:
 
     On a CPU with AVX-512, x264 (the build PyAV ships) uses AVX-512 code whose output varies
     from one encode to the next: on the development machine (a Xeon with AVX-512 under a
-    hypervisor) the same frames encoded 25 times in one process gave 3 to 4 different files,
-    and a quarter of the videos differed in a few frames. Capped at AVX2, 100 encodes gave one
-    file, the one the AVX-512 code gives most of the time. Elsewhere x264 chooses.
+    hypervisor) the same frames encoded 20 to 25 times in one process gave 2 to 4 different
+    files, and 4 of 5 test exports had a video that a second export of the same recording did
+    not reproduce (2 of them in decoded frames, not only bytes). Capped at AVX2, 100 encodes
+    gave one file, the one the AVX-512 code gives most of the time, and 5 of 5 exports matched.
+    Elsewhere x264 chooses.
     """
     if cpuinfo is None:
         try:
