@@ -13,7 +13,7 @@ import pytest
 
 from core.world import World, load_world
 
-# Evaluated prompts are kept between runs (core.language.llm_engine.prompt_cache_dir): the tests
+# Evaluated prompts are kept between runs (core.language.llm.engine.prompt_cache_dir): the tests
 # keep theirs in a folder of their own per process, never in the user's cache.
 os.environ["MENTALIST_CACHE_DIR"] = _CACHE = tempfile.mkdtemp(prefix="mentalist-test-cache-")
 atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
@@ -31,9 +31,9 @@ def any_world(request) -> World:
 
 def record(path: Path, steps: list[dict], flush: float | None = None) -> Path:
     """A real scripted session in the small house (rules backend), recorded to ``path``."""
-    from core.recording import Recorder
-    from core.scenario import parse_scenario
-    from core.script import run_script
+    from core.recording.recorder import Recorder
+    from core.session.scenario import parse_scenario
+    from core.session.script import run_script
 
     scenario = parse_scenario({"world": "small_house", "seed": 0, "frame": "intentional", "steps": steps}, "test")
     with pytest.MonkeyPatch.context() as mp:

@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.language.audit import audit_transcript, audit_utterance
-from core.language.model import SITUATIONS, Decision, Frame, NavState, PoseState, Snapshot, TargetState
-from core.language.narrator import RulesNarrator
+from core.language.rules.narrator import RulesNarrator
+from core.language.types import SITUATIONS, Decision, Frame, NavState, PoseState, Snapshot, TargetState
 from core.world import load_world
 
 NARRATOR = RulesNarrator()

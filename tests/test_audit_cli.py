@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from core.audit_cli import audit_lines, audit_recording, format_audit
-from core.recording import RecordingError
-from core.renarrate import renarrate
+from core.recording.recorder import RecordingError
+from core.stimuli.audit import audit_lines, audit_recording, format_audit
+from core.stimuli.renarrate import renarrate
 
 STEPS = [
     {"say": "Go to the kitchen table"},
@@ -23,8 +23,8 @@ STEPS = [
 @pytest.fixture(scope="module")
 def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """A real recording and its transcript, and a mechanistic re-narration's transcript beside them."""
-    from core.scenario import parse_scenario
-    from core.script import run_script
+    from core.session.scenario import parse_scenario
+    from core.session.script import run_script
 
     folder = tmp_path_factory.mktemp("audit")
     scenario = parse_scenario({"world": "small_house", "seed": 0, "frame": "intentional", "steps": STEPS}, "test")

@@ -11,10 +11,10 @@ import av
 import numpy as np
 import pytest
 
-from core.audit_cli import audit_recording
-from core.export import CUE_MAX, cues, export, find_tasks, srt, vtt
-from core.recording import RecordingError
-from core.renarrate import sha256_file
+from core.recording.recorder import RecordingError
+from core.stimuli.audit import audit_recording
+from core.stimuli.export import CUE_MAX, cues, export, find_tasks, srt, vtt
+from core.stimuli.renarrate import sha256_file
 
 from .conftest import record
 
@@ -179,8 +179,8 @@ def test_workers_and_in_process_rendering_give_the_same_video(
 def test_a_creeping_robot_gets_the_same_front_images_from_workers_and_in_process() -> None:
     """Poses that move by less than the camera's still threshold per frame: the image of a pose
     must not depend on what the same renderer drew before (the workers each see every other block)."""
-    from core.export import FRONT_BLOCK, _FrontFrames
-    from core.render import STILL_EPS, FrontCamera
+    from core.stimuli.export import FRONT_BLOCK, _FrontFrames
+    from core.stimuli.render import STILL_EPS, FrontCamera
     from core.world import load_world
 
     world = load_world("small_house")
@@ -215,7 +215,7 @@ def test_the_same_frames_encode_to_the_same_file(tmp_path: Path) -> None:
     """libx264 through PyAV, as the export runs it: one input, one output, every time. Without
     x264_asm, on this machine's AVX-512 CPU, 20 encodes of such a clip gave 1 to 4 different
     files, varying from run to run (so this can pass without the cap, but not fail with it)."""
-    from core.render import FrontCamera, VideoWriter
+    from core.stimuli.render import FrontCamera, VideoWriter
     from core.world import load_world
 
     camera = FrontCamera(load_world("small_house"), SIZE[0] // 2, SIZE[1] // 2)
@@ -237,7 +237,7 @@ def test_the_same_frames_encode_to_the_same_file(tmp_path: Path) -> None:
 
 
 def test_x264_is_kept_below_avx512_where_the_cpu_has_it() -> None:
-    from core.render import x264_asm
+    from core.stimuli.render import x264_asm
 
     xeon = "processor : 0\nflags\t\t: fpu sse sse2 ssse3 fma sse4_1 sse4_2 avx abm bmi1 avx2 bmi2 avx512f avx512bw\n"
     assert x264_asm(xeon) == "MMX2,SSE,SSE2,SSSE3,SSE4,SSE4.2,LZCNT,AVX,FMA3,BMI1,BMI2,AVX2,Cache64"
@@ -250,9 +250,10 @@ def test_x264_is_kept_below_avx512_where_the_cpu_has_it() -> None:
 def test_a_failing_worker_leaves_its_frames_to_the_main_process(
     source: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import core.export
+    import core.stimuli.export
 
-    monkeypatch.setattr(core.export, "_worker_command", lambda *a: [sys.executable, "-c", "raise SystemExit(3)"])
+    failing = [sys.executable, "-c", "raise SystemExit(3)"]
+    monkeypatch.setattr(core.stimuli.export, "_worker_command", lambda *a: failing)
     result = export(source, tmp_path, ("intentional",), fps=FPS, size=SIZE)
     assert any("worker" in note and "exit code 3" in note for note in result["notes"])
     for t in result["tasks"]:

@@ -36,7 +36,7 @@ def test_no_core_module_imports_the_ui_statically():
 
 def test_importing_all_of_core_loads_no_ui_module():
     modules = _core_modules()
-    assert "core.sim" in modules and "core.navigator" in modules
+    assert "core.sim.simulator" in modules and "core.nav.navigator" in modules
     code = (
         "import importlib, sys\n"
         f"for m in {modules!r}: importlib.import_module(m)\n"

@@ -17,10 +17,17 @@ from pathlib import Path
 
 import pytest
 
-from core.bench_language import HELD_OUT, grounding, load_commands, narration_cases, outcome, sample_snapshots
+from bench.language import HELD_OUT, grounding, load_commands, narration_cases, outcome, sample_snapshots
 from core.language.audit import audit_utterance
 from core.language.backends import BackendError, make_backend
-from core.language.llm import (
+from core.language.llm.engine import (
+    LocalEngine,
+    default_batch_threads,
+    default_threads,
+    embedded_model_path,
+    llama_cpp_available,
+)
+from core.language.llm.layers import (
     LLMInterpreter,
     LLMNarrator,
     command_prompt,
@@ -36,16 +43,9 @@ from core.language.llm import (
     parse_decision,
     tidy,
 )
-from core.language.llm_engine import (
-    LocalEngine,
-    default_batch_threads,
-    default_threads,
-    embedded_model_path,
-    llama_cpp_available,
-)
-from core.language.model import QUERIES, SITUATIONS, Decision, Frame
-from core.language.narrator import RulesNarrator
-from core.language.rules import RulesInterpreter
+from core.language.rules.interpreter import RulesInterpreter
+from core.language.rules.narrator import RulesNarrator
+from core.language.types import QUERIES, SITUATIONS, Decision, Frame
 from tests.conftest import world
 
 # The model tests share one worker (make test runs -n 2 --dist loadgroup): two model
@@ -506,8 +506,8 @@ def test_anticipation_gives_way_to_a_call(backend):
 @needs_model
 @pytest.mark.slow
 def test_a_session_anticipates_the_arrival_and_records_latencies(tmp_path):
-    from core.script import build_core
-    from core.session import Session
+    from core.session.script import build_core
+    from core.session.session import Session
 
     b = make_backend("embedded", decision_timeout=120.0, narration_timeout=120.0)
     b.interpreter.wait_cold = b.narrator.wait_cold = True
@@ -631,7 +631,7 @@ def test_prepare_says_what_it_cannot_do(monkeypatch, capsys):
 
 
 def test_the_prompt_cache_keeps_the_most_recently_used_states_within_its_limit(monkeypatch, tmp_path):
-    from core.language.llm_engine import CACHE_MAX_MB, STALE_TMP_S, prompt_cache_limit, prune_prompt_cache
+    from core.language.llm.engine import CACHE_MAX_MB, STALE_TMP_S, prompt_cache_limit, prune_prompt_cache
 
     mb = 2**20
     states = []
@@ -665,7 +665,7 @@ def test_the_prompt_cache_keeps_the_most_recently_used_states_within_its_limit(m
 
 
 def test_the_prompt_cache_folder_follows_the_environment(monkeypatch, tmp_path):
-    from core.language.llm_engine import prompt_cache_dir
+    from core.language.llm.engine import prompt_cache_dir
 
     monkeypatch.setenv("MENTALIST_CACHE_DIR", str(tmp_path / "c"))
     assert prompt_cache_dir() == tmp_path / "c"

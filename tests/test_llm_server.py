@@ -23,13 +23,13 @@ from pathlib import Path
 
 import pytest
 
-from core.bench_language import sample_snapshots
+from bench.language import sample_snapshots
 from core.language.audit import audit_utterance
 from core.language.backends import BackendError, make_backend
-from core.language.llm import guard
-from core.language.llm_engine import embedded_model_path, llama_cpp_available
-from core.language.model import Decision, Frame
-from core.language.rules import RulesInterpreter
+from core.language.llm.engine import embedded_model_path, llama_cpp_available
+from core.language.llm.layers import guard
+from core.language.rules.interpreter import RulesInterpreter
+from core.language.types import Decision, Frame
 from tests.conftest import world
 
 pytestmark = pytest.mark.xdist_group("llm")

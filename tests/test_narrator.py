@@ -8,7 +8,8 @@ import sys
 
 import pytest
 
-from core.language.model import (
+from core.language.rules.narrator import PRECISION, RulesNarrator, format_number, snapshot_fields, template_fields
+from core.language.types import (
     QUERIES,
     SITUATIONS,
     Decision,
@@ -19,7 +20,6 @@ from core.language.model import (
     TargetState,
     Utterance,
 )
-from core.language.narrator import PRECISION, RulesNarrator, format_number, snapshot_fields, template_fields
 
 PLACES = ("wellness bookshelf", "fantasy bookshelf", "cash desk", "internet point")
 
@@ -220,7 +220,7 @@ def test_precision_table_covers_every_kind_used() -> None:
 
 def test_language_core_never_imports_the_ui() -> None:
     code = (
-        "import sys, core.language.rules, core.language.narrator, core.language.audit; "
+        "import sys, core.language.rules.interpreter, core.language.rules.narrator, core.language.audit; "
         "bad = [m for m in ('textual', 'rich') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

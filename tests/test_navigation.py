@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from core.drive import drive_to
-from core.navigator import GoalStatus
-from core.robot import Robot, RobotConfig
-from core.sim import wrap_angle
+from core.geometry import wrap_angle
+from core.nav.drive import drive_to
+from core.nav.navigator import GoalStatus
+from core.nav.robot import Robot, RobotConfig
 from core.world import Box, Pose2D
 
 from .conftest import world

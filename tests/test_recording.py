@@ -22,8 +22,8 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-import core.recording as recording
-from core.recording import MSGDEFS, Recorder, RecordingError, inspect, read_messages, read_metadata
+import core.recording.recorder as recording
+from core.recording.recorder import MSGDEFS, Recorder, RecordingError, inspect, read_messages, read_metadata
 
 REPO = Path(__file__).resolve().parents[1]
 META = {"world": "bookstore", "seed": "7", "frame": "intentional"}
@@ -332,7 +332,7 @@ def test_sigkill_leaves_a_readable_file(tmp_path: Path) -> None:
         f"""
         import os, signal, time
         import numpy as np
-        from core.recording import Recorder
+        from core.recording.recorder import Recorder
         rec = Recorder({str(path)!r}, {{"run": "kill"}}, flush_interval=0.5)
         ranges = np.full(360, np.inf)
         start = time.monotonic()

@@ -9,10 +9,10 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
-from core.audit_cli import audit_recording
 from core.language.backends import BackendError
-from core.recording import RecordingError, inspect, read_messages, read_metadata
-from core.renarrate import decision_from_dict, renarrate, sha256_file
+from core.recording.recorder import RecordingError, inspect, read_messages, read_metadata
+from core.stimuli.audit import audit_recording
+from core.stimuli.renarrate import decision_from_dict, renarrate, sha256_file
 
 from .conftest import record
 

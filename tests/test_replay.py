@@ -6,8 +6,8 @@ import math
 from dataclasses import asdict
 
 from core.language.backends import make_backend
-from core.replay import Replay
-from core.script import build_core
+from core.recording.replay import Replay
+from core.session.script import build_core
 
 
 def _record(path, world="small_house", say="Go to the kitchen table", ticks=300):

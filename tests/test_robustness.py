@@ -18,12 +18,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from core.language.backends import make_backend
-from core.language.rules import RulesInterpreter
-from core.recording import inspect, read_messages
-from core.replay import Replay
-from core.scenario import ScenarioError, parse_scenario
-from core.script import build_core
-from core.sim import MAX_ANGULAR, MAX_LINEAR
+from core.language.rules.interpreter import RulesInterpreter
+from core.recording.recorder import inspect, read_messages
+from core.recording.replay import Replay
+from core.session.scenario import ScenarioError, parse_scenario
+from core.session.script import build_core
+from core.sim.simulator import MAX_ANGULAR, MAX_LINEAR
 
 from .conftest import world
 
@@ -128,7 +128,7 @@ def test_any_scenario_table_loads_or_gets_a_clear_error(table):
 @settings(max_examples=max(50, FUZZ_EXAMPLES // 4), deadline=None)
 @given(text=st.text(max_size=300))
 def test_any_scenario_text_loads_or_gets_a_clear_error(tmp_path_factory, text):
-    from core.scenario import load_scenario
+    from core.session.scenario import load_scenario
 
     path = tmp_path_factory.mktemp("s") / "s.toml"
     path.write_text(text, encoding="utf-8", errors="surrogateescape")
@@ -152,7 +152,7 @@ def test_a_bad_scenario_file_exits_non_zero_with_one_line(tmp_path):
 CHILD = """
 import sys, time
 from core.language.backends import make_backend
-from core.script import build_core
+from core.session.script import build_core
 core = build_core("bookstore", seed=0, frame="intentional", backend=make_backend("rules"), out=sys.argv[1])
 while True:
     if not core.robot.navigator.active:

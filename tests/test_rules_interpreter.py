@@ -10,8 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from core.language.model import QUERIES, Decision, NavState, PoseState, Snapshot, TargetState
-from core.language.rules import RulesInterpreter, normalise, stem, words
+from core.language.rules.interpreter import RulesInterpreter, normalise, stem, words
+from core.language.types import QUERIES, Decision, NavState, PoseState, Snapshot, TargetState
 from core.world import World, load_world
 
 EVAL = Path(__file__).resolve().parents[1] / "shared" / "eval" / "commands.toml"

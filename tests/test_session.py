@@ -7,14 +7,14 @@ import math
 
 import pytest
 
-from core.bdi import CATEGORIES
+from core.agent.bdi import CATEGORIES
 from core.language.audit import audit_utterance
 from core.language.backends import make_backend
-from core.language.model import Frame, Snapshot
-from core.recording import inspect, read_messages
-from core.scenario import ScenarioError, load_scenario, parse_scenario
-from core.script import build_core, run_script
-from core.session import FramePolicy, SessionCore
+from core.language.types import Frame, Snapshot
+from core.recording.recorder import inspect, read_messages
+from core.session.scenario import ScenarioError, load_scenario, parse_scenario
+from core.session.script import build_core, run_script
+from core.session.session import FramePolicy, SessionCore
 
 
 def _core(world_name="bookstore", frame="intentional", seed=0, **kw) -> SessionCore:

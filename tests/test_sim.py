@@ -8,8 +8,8 @@ import sys
 
 import numpy as np
 
-from core.robot import Robot, RobotConfig
-from core.sim import MAX_ANGULAR, MAX_LINEAR, SCAN_MAX, SCAN_MIN, OdomNoise, Simulator
+from core.nav.robot import Robot, RobotConfig
+from core.sim.simulator import MAX_ANGULAR, MAX_LINEAR, SCAN_MAX, SCAN_MIN, OdomNoise, Simulator
 
 from .conftest import world
 
@@ -89,7 +89,7 @@ def test_same_seed_same_run_bit_identical():
 def test_nothing_reaches_stdout_or_stderr():
     code = (
         "from core.world import load_world\n"
-        "from core.sim import Simulator\n"
+        "from core.sim.simulator import Simulator\n"
         "s = Simulator(load_world('bookstore'))\n"
         "s.step(10); s.scan(); s.camera_image(32, 24); s.close()\n"
     )

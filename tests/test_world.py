@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from core.costmap import INSCRIBED, Costmap
+from core.nav.costmap import INSCRIBED, Costmap
 from core.world import WorldError, load_world, world_names
 
 from .conftest import world

@@ -1,6 +1,6 @@
 """The Textual app: chat with the robot, watch the plan view, see its BDI state, switch frames live.
 
-The app owns no robot logic: it runs a :class:`core.session.Session` as
+The app owns no robot logic: it runs a :class:`core.session.session.Session` as
 asyncio tasks in its own event loop, subscribes to the core's events and
 renders them. High-rate state (every 20 Hz tick) is kept as "latest only" and
 drawn by timers; discrete events (utterances, notices, frame changes) become
@@ -26,10 +26,10 @@ from textual.css.query import NoMatches
 from textual.message import Message
 from textual.widgets import Footer
 
-import core._quiet
+import core.sim.quiet
 from core.language.backends import Backend, make_backend
-from core.language.model import Frame
-from core.session import Session, SessionEvent
+from core.language.types import Frame
+from core.session.session import Session, SessionEvent
 from core.world import load_world, world_names
 from tui.widgets.bdi_tables import BDITables
 from tui.widgets.camera_view import CameraView
@@ -66,7 +66,7 @@ def recording_path(directory: Path, world: str) -> Path:
 
 def build_session(config: AppConfig, backend: Backend | None = None) -> tuple[Session, Path | None]:
     """The session the app runs (built before the screen is drawn, so nothing prints over it)."""
-    from core.script import build_core
+    from core.session.script import build_core
 
     backend = backend or make_backend(config.llm)
     out = recording_path(config.recordings_dir, config.world) if config.record else None
@@ -152,7 +152,7 @@ class MentalistApp(App):
         yield Footer()
 
     def on_mount(self) -> None:
-        core._quiet.enabled = False  # the screen is ours now
+        core.sim.quiet.enabled = False  # the screen is ours now
         self._attach(self.session)
         self._timers = [
             self.set_interval(1 / self.PLAN_HZ, self._guarded(self._refresh_plan)),
@@ -245,8 +245,8 @@ class MentalistApp(App):
             self.notify(f"recording stopped: {self.recording}")
             self.recording = None
         else:
-            from core.recording import Recorder
-            from core.script import session_metadata
+            from core.recording.recorder import Recorder
+            from core.session.script import session_metadata
 
             path = recording_path(self.config.recordings_dir, self.world.name)
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -46,7 +46,7 @@ def cmd_worlds(args: argparse.Namespace) -> int:
 
 
 def cmd_goto(args: argparse.Namespace) -> int:
-    from core.drive import drive_to
+    from core.nav.drive import drive_to
 
     world = _world(args.world)
     if args.waypoint not in world.waypoint_ids:
@@ -74,13 +74,13 @@ def cmd_goto(args: argparse.Namespace) -> int:
 
 def cmd_script(args: argparse.Namespace) -> int:
     from core.language.backends import BackendError
-    from core.scenario import ScenarioError, load_scenario
-    from core.script import run_script
+    from core.session.scenario import ScenarioError, load_scenario
+    from core.session.script import run_script
 
     try:
         scenario = load_scenario(args.scenario)
         if args.frame:
-            from core.session import FramePolicy
+            from core.session.session import FramePolicy
 
             FramePolicy(args.frame)  # validates the name before anything starts
     except (ScenarioError, ValueError) as exc:
@@ -125,7 +125,7 @@ def cmd_script(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from core.recording import RecordingError, inspect
+    from core.recording.recorder import RecordingError, inspect
 
     try:
         info = inspect(args.recording)
@@ -150,7 +150,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     _world(args.world)
     try:
-        from core.language.model import Frame
+        from core.language.types import Frame
 
         if args.frame not in ("draw",):
             Frame.parse(args.frame)
@@ -175,7 +175,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from core.recording import RecordingError
+    from core.recording.recorder import RecordingError
 
     try:
         from tui.replay_app import ReplayApp
@@ -217,7 +217,7 @@ class _ProgressBar:
 
 
 def _frames_arg(text: str) -> list[str]:
-    from core.language.model import Frame
+    from core.language.types import Frame
 
     try:
         return [Frame.parse(f).value for f in text.split(",") if f.strip()]
@@ -227,8 +227,8 @@ def _frames_arg(text: str) -> list[str]:
 
 def cmd_renarrate(args: argparse.Namespace) -> int:
     from core.language.backends import BackendError
-    from core.recording import RecordingError
-    from core.renarrate import renarrate
+    from core.recording.recorder import RecordingError
+    from core.stimuli.renarrate import renarrate
 
     frame = _frames_arg(args.frame)[0]
     try:
@@ -254,8 +254,8 @@ def cmd_renarrate(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from core.export import ExportError, export
-    from core.recording import RecordingError
+    from core.recording.recorder import RecordingError
+    from core.stimuli.export import ExportError, export
 
     frames = _frames_arg(args.frames)
     try:
@@ -290,8 +290,8 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_audit(args: argparse.Namespace) -> int:
-    from core.audit_cli import audit_recording, format_audit
-    from core.recording import RecordingError
+    from core.recording.recorder import RecordingError
+    from core.stimuli.audit import audit_recording, format_audit
 
     try:
         report = audit_recording(Path(args.source))
@@ -303,7 +303,7 @@ def cmd_audit(args: argparse.Namespace) -> int:
 
 def cmd_prepare(args: argparse.Namespace) -> int:
     from core.language.backends import BackendError, make_backend
-    from core.language.model import Frame
+    from core.language.types import Frame
     from core.world import world_names
 
     worlds = [_world(name) for name in (args.world or world_names())]
@@ -345,8 +345,8 @@ def cmd_prepare(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from core.bench import run_benchmarks
-    from tui.bench_app import bench_app
+    from bench.app import bench_app
+    from bench.run import run_benchmarks
 
     only = args.only.split(",") if args.only else None
     return run_benchmarks(as_json=args.json, quick=args.quick, only=only, extra={"app": bench_app})

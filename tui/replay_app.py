@@ -15,9 +15,9 @@ from textual.containers import Horizontal, Vertical
 from textual.css.query import NoMatches
 from textual.widgets import Footer
 
-from core.language.model import Frame
-from core.recording import RecordingError
-from core.replay import Replay, ReplayCursor
+from core.language.types import Frame
+from core.recording.recorder import RecordingError
+from core.recording.replay import Replay, ReplayCursor
 from core.world import WorldError, load_world
 from tui.widgets.bdi_tables import BDITables
 from tui.widgets.chat import ChatPane
@@ -192,7 +192,7 @@ class ReplayApp(App):
 
     @work(exclusive=True, thread=True, group="renarrate")
     def _renarrate(self, frame: Frame) -> None:
-        from core.renarrate import renarrate
+        from core.stimuli.renarrate import renarrate
 
         src = self.replay.path
         out = src.with_name(f"{src.stem}.{frame.value}.mcap")

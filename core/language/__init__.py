@@ -1,1 +1,7 @@
-"""Language layers: the command interpreter (words -> decision) and the narrator (state -> words)."""
+"""The language layers: the user's words to decisions, the robot's state to words in a frame.
+
+Takes user text and belief snapshots (``types.Snapshot``); gives decisions
+(``types.Decision``) and utterances in the active frame. ``rules`` needs no
+model; ``llm`` drives a local or served model; ``backends`` chooses between them;
+``audit`` checks every line against its frame and its snapshot.
+"""

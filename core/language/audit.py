@@ -3,7 +3,7 @@
 :func:`audit_utterance` checks one text against one :class:`Snapshot`:
 
 * **grounded** — every number in the text equals a snapshot value printed at
-  the precision the text uses (via :func:`~core.language.narrator.format_number`).
+  the precision the text uses (via :func:`~core.language.rules.narrator.format_number`).
   A number after a label (``linear.x=``, ``x=``, ``yaw:``, ``confidence=``; the
   labels are in ``prompts/frames.toml``) must equal *that* field: the paper's
   "Publishing Twist: linear.x=-1.56" with -1.56 the target's x fails. A pair
@@ -34,9 +34,9 @@ from functools import cache
 from itertools import pairwise
 from typing import Any
 
-from core.language.model import Frame, Snapshot
-from core.language.narrator import format_number
-from core.language.rules import expand_contractions, find, load_prompt, stem
+from core.language.rules.interpreter import expand_contractions, find, load_prompt, stem
+from core.language.rules.narrator import format_number
+from core.language.types import Frame, Snapshot
 
 _NUM = r"[-+]?\d+(?:\.\d+)?"
 _QUOTED = re.compile(r"“[^”]*”|\"[^\"]*\"|«[^»]*»")

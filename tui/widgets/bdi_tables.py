@@ -6,7 +6,7 @@ from textual.app import ComposeResult
 from textual.containers import Vertical
 from textual.widgets import DataTable, Label
 
-from core.bdi import Belief, Desire, Intention
+from core.agent.bdi import Belief, Desire, Intention
 
 
 class BDITables(Vertical):

@@ -7,7 +7,7 @@ from textual.containers import Horizontal
 from textual.message import Message
 from textual.widgets import Button, Label
 
-from core.language.model import Frame
+from core.language.types import Frame
 
 
 class FrameSwitcher(Horizontal):

@@ -1,0 +1,104 @@
+"""App benchmarks: redraw rate, CPU at real time, keystroke-to-echo latency, time to an interactive screen."""
+
+from __future__ import annotations
+
+import asyncio
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from bench.run import Figure, figure
+
+
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+async def _drive_and_type(llm: str, seconds: float) -> dict[str, float]:
+    from textual.widgets import Input
+
+    from tui.app import AppConfig, MentalistApp
+    from tui.widgets.plan_view import PlanView
+
+    with tempfile.TemporaryDirectory() as tmp:
+        app = MentalistApp(AppConfig(llm=llm, recordings_dir=Path(tmp), speed=1.0))
+        async with app.run_test(size=(140, 44)) as pilot:
+            inp = app.query_one("#chat-input", Input)
+            inp.focus()
+            inp.value = "Go to the internet point"
+            await pilot.press("enter")
+            await pilot.pause(0.5)
+            plan = app.query_one(PlanView)
+            redraws0, cpu0, wall0, sim0 = plan.redraws, _cpu(), time.monotonic(), app.session.core.time
+            await asyncio.sleep(seconds)
+            redraw_rate = (plan.redraws - redraws0) / (time.monotonic() - wall0)
+            cpu_share = (_cpu() - cpu0) / (time.monotonic() - wall0)
+            rtf = (app.session.core.time - sim0) / (time.monotonic() - wall0)
+            # Keystroke to echo while the robot drives and (with a model) a narration streams.
+            inp.value = "What is your state?"
+            await pilot.press("enter")
+            latencies = []
+            for i in range(40):
+                before = inp.value
+                t0 = time.perf_counter()
+                app.simulate_key("x")
+                while inp.value == before:
+                    await asyncio.sleep(0.0005)
+                latencies.append((time.perf_counter() - t0) * 1e3)
+                if i % 10 == 9:
+                    inp.value = ""
+                await asyncio.sleep(0.02)
+        latencies.sort()
+        return {
+            "redraw_rate": redraw_rate,
+            "cpu_share": cpu_share,
+            "rtf": rtf,
+            "echo_p50": statistics.median(latencies),
+            "echo_p95": latencies[int(0.95 * (len(latencies) - 1))],
+        }
+
+
+def _time_to_screen() -> float | None:
+    """Seconds from launching `mentalist run` in a real terminal (tmux) to a drawn screen."""
+    if shutil.which("tmux") is None:
+        return None
+    name = f"mentalist-bench-{time.monotonic_ns()}"
+    cmd = f"{sys.executable} -m tui.cli run --no-record --llm rules"
+    t0 = time.monotonic()
+    subprocess.run(["tmux", "new-session", "-d", "-s", name, "-x", "140", "-y", "44", cmd], check=True)
+    try:
+        while time.monotonic() - t0 < 30:
+            screen = subprocess.run(["tmux", "capture-pane", "-p", "-t", name], capture_output=True, text=True).stdout
+            if "Chat" in screen and "Beliefs" in screen:
+                return time.monotonic() - t0
+            time.sleep(0.02)
+        return None
+    finally:
+        subprocess.run(["tmux", "kill-session", "-t", name], capture_output=True)
+
+
+def bench_app(quick: bool = False) -> list[Figure]:
+    """The app at real time: redraws/s and CPU (rules: model aside), echo latency while a model streams, start-up."""
+    from core.language.llm.engine import embedded_model_path, llama_cpp_available
+
+    seconds = 3.0 if quick else 8.0
+    plain = asyncio.run(_drive_and_type("rules", seconds))
+    model = "embedded" if llama_cpp_available() and embedded_model_path() else "rules"
+    streaming = asyncio.run(_drive_and_type(model, seconds)) if model != "rules" else plain
+    figures = [
+        figure("app", "plan view redraws/s while driving", plain["redraw_rate"], "Hz", ">= 15"),
+        figure("app", "app CPU at real time, model aside", 100 * plain["cpu_share"], "%", "< 60"),
+        figure("app", "sim real-time factor inside the app", plain["rtf"], "x"),
+        figure("app", f"keystroke-to-echo p50 while {model} narrates", streaming["echo_p50"], "ms"),
+        figure("app", f"keystroke-to-echo p95 while {model} narrates", streaming["echo_p95"], "ms", "< 50"),
+    ]
+    start = _time_to_screen()
+    if start is not None:
+        figures.append(figure("app", "launch to interactive screen (tmux)", start, "s", "< 2"))
+    return figures

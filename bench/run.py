@@ -1,0 +1,200 @@
+"""Benchmarks: commands that print figures, each beside its target.
+
+``mentalist bench`` runs them all in one process so that ratios (full stack
+against physics alone) are measured under the same load on a noisy machine.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import platform
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from core.nav.costmap import Costmap
+from core.nav.planner import GridPlanner
+from core.nav.robot import Robot, RobotConfig
+from core.sim.simulator import PHYSICS_HZ, Simulator
+from core.world import load_world
+
+
+@dataclass(frozen=True)
+class Figure:
+    group: str
+    name: str
+    value: float
+    unit: str
+    target: str = ""  # e.g. ">= 0.5", "< 20"
+    ok: bool | None = None  # None when there is no target
+
+    def row(self) -> str:
+        verdict = "" if self.ok is None else ("ok" if self.ok else "MISSED")
+        return f"{self.group:<10} {self.name:<48} {self.value:>12.3f} {self.unit:<8} {self.target:<10} {verdict}"
+
+
+def _check(value: float, target: str) -> bool | None:
+    if not target:
+        return None
+    op, num = target.split()
+    bound = float(num)
+    return {"<": value < bound, "<=": value <= bound, ">": value > bound, ">=": value >= bound}[op]
+
+
+def figure(group: str, name: str, value: float, unit: str, target: str = "") -> Figure:
+    return Figure(group, name, float(value), unit, target, _check(value, target))
+
+
+def bench_sim(quick: bool = False) -> list[Figure]:
+    """Physics-only speed against the full stack (sim + lidar + localization + planner + controller)."""
+    world = load_world("bookstore")
+    steps = PHYSICS_HZ * (10 if quick else 30)
+    with Simulator(world) as sim:
+        sim.set_cmd_vel(0.2, 0.4)  # circles in the open: contacts with the floor only
+        t0 = time.perf_counter()
+        sim.step(steps)
+        physics_wall = time.perf_counter() - t0
+    physics_rate = steps / physics_wall
+    physics_rtf = physics_rate / PHYSICS_HZ
+
+    goals = ["wellness", "fantasy", "internet"] if quick else ["wellness", "fantasy", "internet", "cash", "entrance"]
+    with Robot(world, RobotConfig(seed=0)) as robot:
+        t0 = time.perf_counter()
+        for wp in goals:
+            robot.goto(world.waypoint(wp))
+            while robot.navigator.active:
+                robot.step()
+        stack_wall = time.perf_counter() - t0
+        stack_rtf = robot.time / stack_wall
+    return [
+        figure("sim", "physics-only steps/s (240 Hz)", physics_rate, "steps/s"),
+        figure("sim", "physics-only real-time factor", physics_rtf, "x"),
+        figure("sim", "full stack real-time factor", stack_rtf, "x"),
+        figure("sim", "full stack / physics-only RTF", stack_rtf / physics_rtf, "ratio", ">= 0.5"),
+    ]
+
+
+def bench_planner(quick: bool = False) -> list[Figure]:
+    """Plan time between every pair of waypoints (and the spawn), both worlds."""
+    times: list[float] = []
+    for name in ("bookstore", "small_house"):
+        world = load_world(name)
+        planner = GridPlanner(Costmap(world))
+        points = [(world.spawn.x, world.spawn.y)] + [(w.pose.x, w.pose.y) for w in world.waypoints]
+        pairs = list(itertools.permutations(points, 2))
+        if quick:
+            pairs = pairs[::4]
+        for a, b in pairs:
+            t0 = time.perf_counter()
+            planner.plan(a, b)
+            times.append((time.perf_counter() - t0) * 1e3)
+    times.sort()
+    return [
+        figure("planner", f"plan time median ({len(times)} plans)", statistics.median(times), "ms"),
+        figure("planner", "plan time p95", times[int(0.95 * (len(times) - 1))], "ms"),
+        figure("planner", "plan time max", times[-1], "ms", "< 20"),
+    ]
+
+
+def long_recording(minutes: float, path: Path) -> Path:
+    """A recording of ``minutes`` of sim time with a new random goal whenever the robot is idle."""
+    from core.language.backends import make_backend
+    from core.session.script import build_core
+
+    if path.exists():
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".partial.mcap")
+    core = build_core(
+        "bookstore",
+        seed=0,
+        frame="intentional",
+        backend=make_backend("rules"),
+        out=tmp,
+        scenario=f"bench {minutes:g} min",
+    )
+    while core.time < minutes * 60:
+        if not core.robot.navigator.active:
+            core.say("Go to a random place, your choice.")
+        core.tick()
+    core.close()
+    tmp.rename(path)
+    return path
+
+
+def bench_replay(quick: bool = False) -> list[Figure]:
+    """Open a long recording and seek anywhere in it."""
+    import random
+
+    from core.recording.replay import Replay
+
+    minutes = 5 if quick else 30
+    path = long_recording(minutes, Path(tempfile.gettempdir()) / "mentalist-bench" / f"session-{minutes}min.mcap")
+    rng = random.Random(0)
+    worst, times = 0.0, []
+    for _ in range(10 if quick else 25):
+        t0 = time.perf_counter()
+        replay = Replay(path)
+        replay.state_at(rng.uniform(replay.start, replay.end))
+        dt = (time.perf_counter() - t0) * 1e3
+        times.append(dt)
+        worst = max(worst, dt)
+    return [
+        figure("replay", f"open + seek, {minutes}-min recording, median", statistics.median(times), "ms"),
+        figure("replay", f"open + seek, {minutes}-min recording, worst", worst, "ms", "< 100"),
+    ]
+
+
+BENCHMARKS: dict[str, Callable[[bool], list[Figure]]] = {
+    "sim": bench_sim,
+    "planner": bench_planner,
+    "replay": bench_replay,
+}
+
+
+def _register_optional() -> None:
+    # Benchmarks whose modules pull in heavier dependencies (video, models) load lazily.
+    from bench.export import bench_export
+
+    BENCHMARKS["export"] = bench_export
+    try:
+        from bench.language import bench_language
+    except ImportError:
+        return
+    BENCHMARKS["language"] = bench_language
+
+
+def machine() -> str:
+    import os
+
+    return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
+
+
+def run_benchmarks(
+    as_json: bool = False,
+    quick: bool = False,
+    only: list[str] | None = None,
+    extra: dict[str, Callable[[bool], list[Figure]]] | None = None,
+) -> int:
+    """Run the benchmarks, print one table (or JSON); exit status 0 even when a target is missed.
+
+    ``extra`` adds benchmarks that live outside core (the app's, which needs Textual).
+    """
+    _register_optional()
+    figures: list[Figure] = []
+    for name, fn in {**BENCHMARKS, **(extra or {})}.items():
+        if only and name not in only:
+            continue
+        figures.extend(fn(quick))
+    if as_json:
+        print(json.dumps({"machine": machine(), "figures": [asdict(f) for f in figures]}, indent=2))
+    else:
+        print(f"machine: {machine()}")
+        print(f"{'group':<10} {'figure':<42} {'value':>12} {'unit':<8} {'target':<10}")
+        for f in figures:
+            print(f.row())
+    return 0

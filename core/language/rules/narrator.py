@@ -1,0 +1,202 @@
+"""The rules backend's narrator: a snapshot said in the active frame, from phrasings kept as data.
+
+Every phrasing lives in ``prompts/phrasings.toml``: several variants per
+situation per frame, grouped in cases (moving or idle, a place named or
+not) and picked with the caller's random generator. Templates only name
+fields; every number goes through :func:`format_number` with one fixed
+precision per kind, so that what the robot says is the snapshot's value to
+the digit — and so that the audit can check it with the same function.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import re
+import string
+from collections.abc import Callable, Mapping
+from functools import cache
+from typing import Any
+
+from core.language.rules.interpreter import ACTIVE_STATUSES, load_prompt
+from core.language.types import SITUATIONS, Decision, Frame, Snapshot, Utterance
+
+# Decimal places of each kind of number said aloud.
+PRECISION: dict[str, int] = {
+    "coord": 2,  # m
+    "yaw": 2,  # rad
+    "velocity": 2,  # m/s, rad/s
+    "distance": 2,  # m
+    "percent": 0,  # confidence, from a fraction in [0, 1]
+    "seconds": 0,  # eta, navigation time
+    "count": 0,  # recoveries
+}
+MENTIONED_MAX = 40  # characters of the user's words repeated back
+
+
+def format_number(value: float, kind: str, decimals: int | None = None) -> str:
+    """``value`` as the robot says it: fixed precision per ``kind`` (see PRECISION), no "-0.00".
+
+    ``percent`` takes a fraction (0.95 -> "95"). ``decimals`` overrides the kind's precision;
+    the audit uses it to compare a number with the precision the text printed it at.
+    Non-finite values read "n/a": they are never said as numbers.
+    """
+    if kind not in PRECISION:
+        raise ValueError(f"unknown number kind {kind!r}; use one of {', '.join(PRECISION)}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return "n/a"
+    if not math.isfinite(v):
+        return "n/a"
+    if kind == "percent":
+        v = min(max(v, 0.0), 1.0) * 100.0
+    d = PRECISION[kind] if decimals is None else max(0, int(decimals))
+    text = f"{v:.{d}f}"
+    if text.startswith("-") and float(text) == 0.0:
+        text = text[1:]  # a value that rounds to zero is said without a sign
+    return text
+
+
+def _is_active(snapshot: Snapshot) -> bool:
+    return snapshot.target is not None and snapshot.nav.status in ACTIVE_STATUSES
+
+
+def _sanitise(text: str) -> str:
+    """The user's words, safe to repeat inside quotes: one line, no quotes or braces, short."""
+    t = re.sub(r"[\x00-\x1f\x7f\"“”{}]", " ", text or "")
+    t = " ".join(t.split())
+    if len(t) > MENTIONED_MAX:
+        t = t[: MENTIONED_MAX - 1].rstrip() + "…"
+    return t
+
+
+def snapshot_fields(
+    snapshot: Snapshot, decision: Decision | None = None, rng: random.Random | None = None
+) -> dict[str, str]:
+    """The template fields available for this snapshot, every number formatted by :func:`format_number`.
+
+    A field that would be meaningless (no target, no distance yet, no error) is absent, so the
+    templates that need it are skipped.
+    """
+    s = snapshot
+    f: dict[str, str] = {
+        "x": format_number(s.pose.x, "coord"),
+        "y": format_number(s.pose.y, "coord"),
+        "yaw": format_number(s.pose.yaw, "yaw"),
+        "confidence_pct": format_number(s.confidence, "percent"),
+        "source": s.position_source or "odometry",
+        "status": s.nav.status or "IDLE",
+        "linear_x": format_number(s.cmd_vel_linear, "velocity"),
+        "angular_z": format_number(s.cmd_vel_angular, "velocity"),
+        "recoveries": format_number(s.nav.recoveries, "count"),
+        "nav_time": format_number(s.nav.navigation_time, "seconds"),
+        "world": (s.world or "map").replace("_", " "),
+    }
+    if s.target is not None:
+        f.update(
+            target_name=s.target.name,
+            tx=format_number(s.target.x, "coord"),
+            ty=format_number(s.target.y, "coord"),
+            tyaw=format_number(s.target.yaw, "yaw"),
+        )
+        # Only while they mean something: "0.00 m away" before the planner ran is not news.
+        if math.isfinite(s.nav.distance_remaining) and s.nav.distance_remaining >= 0.005:
+            f["distance"] = format_number(s.nav.distance_remaining, "distance")
+        if math.isfinite(s.nav.eta) and s.nav.eta >= 0.5:
+            f["eta"] = format_number(s.nav.eta, "seconds")
+    elif decision is not None and decision.target:
+        f["target_name"] = decision.target.replace("_", " ")
+    if s.nav.error:
+        f["error"] = _sanitise(s.nav.error)
+    if s.recovery:
+        f["recovery"] = s.recovery
+    if s.places:
+        f["places"] = ", ".join(s.places)
+        f["example"] = (rng or random.Random(0)).choice(s.places)
+    elif "target_name" in f:
+        f["example"] = f["target_name"]
+    if decision is not None and decision.mentioned and _sanitise(decision.mentioned):
+        f["mentioned"] = _sanitise(decision.mentioned)
+    return {k: v for k, v in f.items() if v != "n/a"}
+
+
+_CASES: dict[str, Callable[[Snapshot, Decision | None, Mapping[str, str]], bool]] = {
+    "active": lambda s, d, f: _is_active(s),
+    "idle": lambda s, d, f: not _is_active(s),
+    "named": lambda s, d, f: "mentioned" in f,
+    "places": lambda s, d, f: "places" in f,
+    "target": lambda s, d, f: "target_name" in f,
+    "any": lambda s, d, f: True,
+}
+_FORMATTER = string.Formatter()
+
+
+def template_fields(template: str) -> set[str]:
+    """The field names a template uses."""
+    return {name for _, name, _, _ in _FORMATTER.parse(template) if name}
+
+
+@cache
+def _default_phrasings() -> dict[str, Any]:
+    return load_prompt("phrasings.toml")
+
+
+class RulesNarrator:
+    """Snapshot + situation + frame -> :class:`Utterance`, from ``prompts/phrasings.toml``."""
+
+    def __init__(self, phrasings: Mapping[str, Any] | None = None) -> None:
+        self.phrasings = dict(phrasings) if phrasings is not None else _default_phrasings()
+        missing = [
+            f"{frame.value}.{sit}"
+            for frame in Frame
+            for sit in SITUATIONS
+            if sit not in self.phrasings.get(frame.value, {})
+        ]
+        if missing:
+            raise ValueError(f"phrasings lack situations: {', '.join(missing)}")
+        unknown_cases = [
+            f"{frame.value}.{sit}.{case}"
+            for frame in Frame
+            for sit, table in self.phrasings[frame.value].items()
+            for case in table
+            if case not in _CASES
+        ]
+        if unknown_cases:
+            raise ValueError(f"unknown cases {', '.join(unknown_cases)}; use {', '.join(_CASES)}")
+
+    def variants(
+        self,
+        situation: str,
+        frame: Frame | str,
+        snapshot: Snapshot,
+        decision: Decision | None = None,
+        rng: random.Random | None = None,
+    ) -> list[str]:
+        """Every text the narrator may say for this situation, frame and snapshot (one case's variants)."""
+        frame = Frame(frame)
+        if situation not in SITUATIONS:
+            raise ValueError(f"unknown situation {situation!r}; use one of {', '.join(SITUATIONS)}")
+        fields = snapshot_fields(snapshot, decision, rng)
+        table: Mapping[str, list[str]] = self.phrasings[frame.value][situation]
+        for case, templates in table.items():
+            if not _CASES[case](snapshot, decision, fields):
+                continue
+            usable = [t for t in templates if template_fields(t) <= fields.keys()]
+            if usable:
+                return [t.format_map(fields) for t in usable]
+        fallback = self.phrasings.get("fallback", {}).get(frame.value, "{x}, {y}")
+        return [fallback.format_map(fields)]
+
+    def narrate(
+        self,
+        situation: str,
+        frame: Frame | str,
+        snapshot: Snapshot,
+        decision: Decision | None = None,
+        rng: random.Random | None = None,
+    ) -> Utterance:
+        """Say ``situation`` in ``frame`` about ``snapshot``; a variant is picked with ``rng``."""
+        rng = rng or random.Random()
+        options = self.variants(situation, frame, snapshot, decision, rng)
+        return Utterance(rng.choice(options), Frame(frame), situation, "rules", snapshot)

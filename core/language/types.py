@@ -1,0 +1,220 @@
+"""Types shared by every language backend: frames, decisions, snapshots, utterances.
+
+The command layer maps the user's words to a :class:`Decision`; it never
+sees the frame. The narrator turns a :class:`Snapshot` (the belief state of
+one moment) into an :class:`Utterance` in the active :class:`Frame`. Every
+number an utterance says must come from its snapshot.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import asdict, dataclass, field
+from enum import StrEnum
+from typing import Any, Literal
+
+
+class Frame(StrEnum):
+    """The three explanation frames (Dennett's three stances)."""
+
+    INTENTIONAL = "intentional"
+    TELEOLOGICAL = "teleological"
+    MECHANISTIC = "mechanistic"
+
+    @classmethod
+    def parse(cls, text: str) -> Frame:
+        """A frame from its name or an alias (agentive/mentalistic, design, physical)."""
+        key = (text or "").strip().lower()
+        aliases = {
+            "intentional": cls.INTENTIONAL,
+            "agentive": cls.INTENTIONAL,
+            "mentalistic": cls.INTENTIONAL,
+            "teleological": cls.TELEOLOGICAL,
+            "design": cls.TELEOLOGICAL,
+            "mechanistic": cls.MECHANISTIC,
+            "physical": cls.MECHANISTIC,
+        }
+        if key not in aliases:
+            raise ValueError(
+                f"unknown frame {text!r}: choose intentional (agentive, mentalistic), "
+                "teleological (design) or mechanistic (physical)"
+            )
+        return aliases[key]
+
+    def next(self) -> Frame:
+        order = list(Frame)
+        return order[(order.index(self) + 1) % len(order)]
+
+
+Action = Literal["move", "chat", "stop"]
+
+# What a chat decision is about; the narrator has phrasings for each.
+QUERIES = (
+    "state",  # "What is your state?"
+    "position",  # "Where are you?"
+    "goal",  # "Where are you going?" / "What is your goal?"
+    "reason",  # "Why are you going there?"
+    "confidence",  # "How sure are you of your position?"
+    "identity",  # "Who are you?"
+    "capability",  # "What can you do?"
+    "places",  # "Where can you go?"
+    "greeting",  # "Hello"
+    "unknown_place",  # a place the robot does not know: no motion
+    "invalid",  # empty, garbage, binary, too long, injection attempts: no motion
+    "other",  # anything else: a polite reply, no motion
+)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the robot will do about one user utterance. Never depends on the frame."""
+
+    action: Action
+    target: str | None = None  # a waypoint id when action == "move"
+    query: str | None = None  # one of QUERIES when action == "chat"
+    random_choice: bool = False  # the target was picked at random on request
+    mentioned: str = ""  # the place the user named when it is unknown (for the reply)
+    reason: str = ""  # why the interpreter decided so (for logs, never shown as robot speech)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"action": self.action, "target": self.target}
+
+
+@dataclass(frozen=True)
+class PoseState:
+    x: float
+    y: float
+    yaw: float
+
+
+@dataclass(frozen=True)
+class TargetState:
+    id: str
+    name: str
+    x: float
+    y: float
+    yaw: float
+
+
+@dataclass(frozen=True)
+class NavState:
+    status: str  # IDLE, ACCEPTED, EXECUTING, SUCCEEDED, CANCELED, ABORTED
+    distance_remaining: float = 0.0
+    eta: float = 0.0
+    navigation_time: float = 0.0
+    recoveries: int = 0
+    error: str = ""  # the abort reason, when ABORTED
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The belief state narrated at one moment; the only source of numbers in speech."""
+
+    t: float
+    world: str
+    pose: PoseState  # the believed pose (map frame), yaw in rad
+    confidence: float  # in [0, 1], from the position uncertainty
+    position_source: str  # e.g. "odometry"
+    target: TargetState | None
+    nav: NavState
+    cmd_vel_linear: float  # linear.x (m/s) being published
+    cmd_vel_angular: float  # angular.z (rad/s) being published
+    places: tuple[str, ...] = ()  # display names of the waypoints known
+    recovery: str = ""  # the recovery behaviour running or just run (spin, backup, wait)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The transcript's ``state`` object."""
+        d = {
+            "t": self.t,
+            "world": self.world,
+            "pose": asdict(self.pose),
+            "confidence": self.confidence,
+            "position_source": self.position_source,
+            "target": asdict(self.target) if self.target else None,
+            "nav": {
+                "status": self.nav.status,
+                "distance_remaining": self.nav.distance_remaining,
+                "eta": self.nav.eta,
+                "navigation_time": self.nav.navigation_time,
+                "recoveries": self.nav.recoveries,
+                "error": self.nav.error,
+            },
+            "cmd_vel": {"linear": {"x": self.cmd_vel_linear}, "angular": {"z": self.cmd_vel_angular}},
+            "places": list(self.places),
+            "recovery": self.recovery,
+        }
+        if self.extra:
+            d["extra"] = dict(self.extra)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Snapshot:
+        target = d.get("target")
+        nav = d.get("nav") or {}
+        cmd = d.get("cmd_vel") or {}
+        return cls(
+            t=float(d.get("t", 0.0)),
+            world=str(d.get("world", "")),
+            pose=PoseState(**{k: float(v) for k, v in d["pose"].items()}),
+            confidence=float(d.get("confidence", 0.0)),
+            position_source=str(d.get("position_source", "odometry")),
+            target=TargetState(**target) if target else None,
+            nav=NavState(
+                status=str(nav.get("status", "IDLE")),
+                distance_remaining=float(nav.get("distance_remaining", 0.0)),
+                eta=float(nav.get("eta", 0.0)),
+                navigation_time=float(nav.get("navigation_time", 0.0)),
+                recoveries=int(nav.get("recoveries", 0)),
+                error=str(nav.get("error", "")),
+            ),
+            cmd_vel_linear=float((cmd.get("linear") or {}).get("x", 0.0)),
+            cmd_vel_angular=float((cmd.get("angular") or {}).get("z", 0.0)),
+            places=tuple(d.get("places", ())),
+            recovery=str(d.get("recovery", "")),
+            extra=dict(d.get("extra", {})),
+        )
+
+
+# Situations the narrator speaks in: replies to a decision, and unprompted reports.
+SITUATIONS = (
+    "move",  # accepted a move command (decision.target set)
+    "move_random",  # picked a random place on request
+    "move_same",  # asked to go where it already is or is already going
+    "stop",  # asked to stop while moving
+    "stop_idle",  # asked to stop while not moving
+    "arrived",  # the goal SUCCEEDED (unprompted)
+    "aborted",  # the goal was ABORTED (unprompted), nav.error says why
+    "recovery",  # a recovery behaviour started (unprompted), snapshot.recovery says which
+    "rejected",  # a move could not even start (goal rejected at once), nav.error says why
+    *(f"answer_{q}" for q in QUERIES),
+)
+
+
+@dataclass(frozen=True)
+class Utterance:
+    """One robot line."""
+
+    text: str
+    frame: Frame
+    situation: str
+    source: str = "rules"  # rules | llm | fallback
+    snapshot: Snapshot | None = None
+    # Generations the guard refused before this one: (text, reason) pairs, kept in the recording.
+    rejected: tuple[tuple[str, str], ...] = ()
+    # A model's line: seconds from the narration call to the first token the model generated
+    # (of its first attempt, which streamed even if the guard refused it; the words a prompt's
+    # lead starts the reply with are not counted), and to the finished line.
+    first_token_s: float | None = None
+    line_s: float | None = None
+
+
+def finite(x: float, default: float = 0.0) -> float:
+    return x if math.isfinite(x) else default
+
+
+def narration_rng(seed: int) -> random.Random:
+    """The narrator's random stream for a session seed: the live session and re-narration draw
+    phrasings from this very stream, so re-narrating a recording into its frame reproduces it."""
+    return random.Random(f"narrate-{seed}")

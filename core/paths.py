@@ -1,0 +1,42 @@
+"""Where things live on disk (recordings, the prompt cache, the shared eval data) and file hashes."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+RECORDINGS = Path("recordings")  # relative to the working directory, as the app has always written them
+
+
+def shared_dir() -> Path:
+    """The ``shared/`` folder beside the checkout (``../shared`` from the repository root)."""
+    return REPO_ROOT.parent / "shared"
+
+
+def eval_commands() -> Path:
+    """The example commands with their expected decisions (``shared/eval/commands.toml``)."""
+    return shared_dir() / "eval" / "commands.toml"
+
+
+def prompt_cache_dir() -> Path | None:
+    """The folder of evaluated prompt states, or None when ``$MENTALIST_CACHE_DIR`` is set empty.
+
+    ``$MENTALIST_CACHE_DIR`` wins; else ``$XDG_CACHE_HOME/mentalist/prompts``; else
+    ``~/.cache/mentalist/prompts``.
+    """
+    env = os.environ.get("MENTALIST_CACHE_DIR")
+    if env is not None:
+        return Path(env).expanduser() if env.strip() else None
+    base = os.environ.get("XDG_CACHE_HOME", "").strip()
+    return (Path(base) if base else Path.home() / ".cache") / "mentalist" / "prompts"
+
+
+def sha256_file(path: str | Path, block: int = 1 << 20) -> str:
+    """The hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(block):
+            h.update(chunk)
+    return h.hexdigest()

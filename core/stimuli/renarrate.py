@@ -1,0 +1,468 @@
+"""Re-narration: the same recorded behaviour, explained in another frame.
+
+The stimulus design holds the robot's behaviour constant and varies only its words. A
+recording made in one frame is turned into the same session in another: every message of
+every topic is copied byte for byte (poses, odometry, scan, plans, decisions, events, the BDI
+keyframes' beliefs) and only the robot's lines on ``/chat`` are regenerated, from the belief
+snapshot each line recorded (its ``state``) and its ``situation``, with the decision of the user
+line it answers where the session passed one to its narrator.
+
+The output is a fixed-frame session, whatever the source did:
+
+* every robot line is regenerated in the new frame (also those already in it), so that all
+  the narration of one output comes from one backend and one random stream; with the rules
+  backend, re-narrating into the recorded frame reproduces the recording's lines exactly;
+* user lines keep their text and decision; only their ``frame`` field (the frame active when
+  they were typed) is rewritten;
+* the first ``/frame`` message says the new frame (cause ``renarrated``) and later ones,
+  the ``frame_changed`` events on ``/events`` and their ``/bdi/transition`` entries are dropped:
+  a frame switch in a single-frame stimulus would be a lie;
+* ``/bdi/state`` keyframes keep everything but their ``frame`` field, rewritten;
+* the metadata gets ``frame`` = the new frame, ``frame_policy`` = ``renarrated`` and
+  ``renarrated_from`` = the source's file name and sha256.
+
+A source cut short is re-narrated as far as its damage; the returned dict says so.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import random
+import struct
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import LIBRARY_IDENTIFIER, Writer
+
+from core.language.types import QUERIES, Decision, Frame, Snapshot, narration_rng
+from core.recording.recorder import METADATA_NAME, PROFILE, RecordingError, inspect
+
+Progress = Callable[[int, int, str], None]
+
+# Situations in which the session hands the user's decision to the narrator (core.agent.bdi: the
+# replies to a user line); the unprompted reports (arrived, aborted, recovery, rejected) get None.
+REPLY_SITUATIONS = frozenset({"move", "move_random", "move_same", "stop", "stop_idle"}) | {
+    f"answer_{q}" for q in QUERIES
+}
+_NS = 1_000_000_000
+_FLUSH_NS = _NS  # close a chunk each second of log time, as the Recorder does, so seeks stay short
+_CHUNK_BYTES = 256 * 1024  # the Recorder's chunk size: a replay seek decompresses one small chunk
+try:
+    from zstandard import ZstdError as _ZstdError
+except ImportError:  # pragma: no cover - zstandard is a hard dependency of mcap
+    _ZstdError = McapError
+_DAMAGE = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, RuntimeError, _ZstdError)
+
+
+def sha256_file(path: str | Path, block: int = 1 << 20) -> str:
+    """The hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(block):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def decision_from_dict(d: dict[str, Any] | None, situation: str = "") -> Decision | None:
+    """A :class:`Decision` back from its recorded dict (the full one of a ``/bdi/transition``
+    user_input, or the ``{action, target}`` of a ``/chat`` user line), completed from the situation."""
+    if not isinstance(d, dict) or d.get("action") not in ("move", "chat", "stop"):
+        return None
+    query = d.get("query")
+    if query is None and situation.startswith("answer_"):
+        query = situation.removeprefix("answer_")
+    return Decision(
+        action=d["action"],
+        target=d.get("target"),
+        query=query,
+        random_choice=bool(d.get("random_choice", situation == "move_random")),
+        mentioned=str(d.get("mentioned") or ""),
+        reason=str(d.get("reason") or ""),
+    )
+
+
+@dataclass
+class LineRenarrator:
+    """Regenerates robot lines in one frame, fed the session's lines in their recorded order.
+
+    ``seed`` seeds the narration stream as the session did (``narrate-{seed}``), so that the
+    rules backend re-narrating into the recorded frame says exactly what was recorded.
+    """
+
+    frame: Frame
+    narrator: Any
+    seed: int = 0
+    rng: random.Random = field(init=False)
+    problems: list[str] = field(default_factory=list)
+    regenerated: int = 0
+    _decision: dict[str, Any] | None = field(default=None, init=False)
+    _user_text: str | None = field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        self.rng = narration_rng(self.seed)
+
+    def user(self, line: dict[str, Any]) -> dict[str, Any]:
+        """Note the decision a user line records; returns the line with the new frame."""
+        self._decision = line.get("decision") if isinstance(line.get("decision"), dict) else None
+        self._user_text = line.get("text")
+        return {**line, "frame": self.frame.value}
+
+    def transition(self, payload: dict[str, Any]) -> None:
+        """A ``/bdi/transition``: its user_input event holds the full decision (query, mentioned...)."""
+        event = payload.get("event") or {}
+        if event.get("type") != "user_input":
+            return
+        ev = event.get("payload") or {}
+        if isinstance(ev.get("decision"), dict) and (self._user_text is None or ev.get("text") == self._user_text):
+            self._decision = ev["decision"]
+
+    def use_decision(self, decision: dict[str, Any]) -> None:
+        """Answer the next robot lines with this (recorded, full) decision."""
+        self._decision = decision
+
+    def robot(self, line: dict[str, Any]) -> dict[str, Any]:
+        """The robot line said in the new frame, from its recorded state and situation.
+
+        A line whose state cannot be read is kept as it was and noted in ``problems``.
+        """
+        situation = str(line.get("situation") or "")
+        try:
+            snapshot = Snapshot.from_dict(line["state"])
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            self.problems.append(f"t={line.get('t')}: robot line kept as recorded (unreadable state: {exc!r})")
+            return dict(line)
+        decision = decision_from_dict(self._decision, situation) if situation in REPLY_SITUATIONS else None
+        try:
+            utt = self.narrator.narrate(situation, self.frame, snapshot, decision, self.rng)
+        except (ValueError, KeyError, TypeError) as exc:
+            self.problems.append(f"t={line.get('t')}: robot line kept as recorded (narrator: {exc})")
+            return dict(line)
+        self.regenerated += 1
+        new = {k: v for k, v in line.items() if k not in ("rejected", "text", "frame", "source")}
+        new.update(frame=self.frame.value, text=utt.text, source=utt.source, original_frame=line.get("frame"))
+        if utt.rejected:
+            new["rejected"] = [{"text": t, "reason": r} for t, r in utt.rejected]
+        return new
+
+
+def renarrate_lines(
+    lines: Iterable[dict[str, Any]],
+    frame: Frame | str,
+    narrator: Any,
+    seed: int = 0,
+    transitions: Iterable[dict[str, Any]] = (),
+) -> tuple[list[dict[str, Any]], list[str]]:
+    """A whole chat (in order) re-narrated in ``frame``; returns the lines and the problems met.
+
+    ``transitions`` (the ``/bdi/transition`` payloads) supply the full decisions of user lines,
+    matched by time and text; without them the decision is rebuilt from the user line alone.
+    """
+    r = LineRenarrator(Frame.parse(str(frame)), narrator, seed)
+    full: dict[tuple[float, str], dict[str, Any]] = {}
+    for tr in transitions:
+        ev = tr.get("event") or {}
+        if ev.get("type") == "user_input" and isinstance((ev.get("payload") or {}).get("decision"), dict):
+            full[(round(float(ev.get("t", 0.0)), 6), str(ev["payload"].get("text")))] = ev["payload"]["decision"]
+    out = []
+    for line in lines:
+        if line.get("role") == "user":
+            out.append(r.user(line))
+            key = (round(float(line.get("t", 0.0)), 6), str(line.get("text")))
+            if key in full:
+                r.use_decision(full[key])
+        elif line.get("role") == "robot":
+            out.append(r.robot(line))
+        else:
+            out.append(dict(line))
+    return out, r.problems
+
+
+# ---------------------------------------------------------------- raw copy
+
+
+def _cdr_string(text: str) -> bytes:
+    """A ``std_msgs/msg/String`` in little-endian CDR (as core.recording.recorder writes JSON payloads)."""
+    data = text.encode()
+    return b"\x00\x01\x00\x00" + struct.pack("<I", len(data) + 1) + data + b"\x00"
+
+
+def _read_cdr_string(data: bytes) -> str:
+    if len(data) < 8 or data[:2] != b"\x00\x01":
+        raise ValueError("not a little-endian CDR std_msgs/String")
+    (n,) = struct.unpack_from("<I", data, 4)
+    return data[8 : 8 + n - 1].decode()
+
+
+def _json_payload(data: bytes) -> dict[str, Any] | None:
+    try:
+        value = json.loads(_read_cdr_string(data))
+    except (ValueError, UnicodeDecodeError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def _dumps(payload: dict[str, Any]) -> str:
+    return json.dumps(payload, ensure_ascii=False, allow_nan=False)
+
+
+def _raw_records(path: Path, damage: list[str]) -> Iterator[Any]:
+    """The data section's records in file order, stopping quietly (noted in ``damage``) at the first damage."""
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f, validate_crcs=True).records:
+                if isinstance(record, DataEnd | Footer):
+                    return
+                yield record
+        except _DAMAGE as exc:
+            damage.append(str(exc) or type(exc).__name__)
+
+
+def renarrate(
+    src: Path,
+    frame: str,
+    out: Path,
+    llm: str = "rules",
+    transcript: Path | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Re-narrate the recording ``src`` in ``frame`` into a new recording ``out`` (see the module doc).
+
+    ``llm`` picks the narrator (``core.language.backends.make_backend``); ``transcript``, if
+    given, receives the output's chat as JSON lines; ``progress(done, total, label)`` is called
+    as messages are copied. Returns what was done: paths, counts, the source's frames, problems,
+    ``truncated`` (None, or why the source ends early) and an audit summary of the new lines.
+
+    Raises:
+        RecordingError: ``src`` is missing or not an MCAP file, or ``out`` cannot be written.
+        ValueError: an unknown frame, or ``out`` is ``src``.
+        core.language.backends.BackendError: an unknown ``llm``.
+    """
+    from core.language.audit import audit_transcript
+    from core.language.backends import make_backend
+
+    src, out = Path(src), Path(out)
+    new_frame = Frame.parse(frame)
+    info = inspect(src)  # raises RecordingError for a file that is not a recording at all
+    if out.resolve() == src.resolve():
+        raise ValueError(f"{out}: the output must be a new file, not the source recording")
+    backend = make_backend(llm)
+    metadata = dict(info["metadata"])
+    try:
+        seed = int(metadata.get("seed", "0"))
+    except ValueError:
+        seed = 0
+    renarrator = LineRenarrator(new_frame, backend.narrator, seed)
+    source_sha = sha256_file(src)
+    total = int(info.get("message_count") or 0)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".part")
+    damage: list[str] = []
+    chat: list[dict[str, Any]] = []
+    counts = {"messages": 0, "robot_lines": 0, "user_lines": 0, "dropped": 0}
+    source_frames: set[str] = set()
+    try:
+        with open(tmp, "wb") as f:
+            writer = Writer(f, chunk_size=_CHUNK_BYTES)
+            _copy(
+                src,
+                writer,
+                metadata,
+                new_frame,
+                source_sha,
+                backend,
+                renarrator,
+                damage,
+                chat,
+                counts,
+                source_frames,
+                progress,
+                total,
+            )
+            writer.finish()
+        os.replace(tmp, out)
+    except OSError as exc:
+        raise RecordingError(f"{out}: cannot write the re-narrated recording: {exc}") from exc
+    finally:
+        tmp.unlink(missing_ok=True)  # only left behind by a failure: os.replace moved it
+    if transcript is not None:
+        transcript = Path(transcript)
+        transcript.parent.mkdir(parents=True, exist_ok=True)
+        transcript.write_text("".join(_dumps(line) + "\n" for line in chat), encoding="utf-8")
+    truncated = None
+    if not info.get("complete") or damage:
+        truncated = info.get("truncated_reason") or (damage[0] if damage else "no summary")
+    if progress is not None:
+        progress(total or counts["messages"], total or counts["messages"], "done")
+    return {
+        "source": str(src),
+        "source_sha256": source_sha,
+        "out": str(out),
+        "out_sha256": sha256_file(out),
+        "frame": new_frame.value,
+        "source_frames": sorted(source_frames),
+        "backend": backend.describe(),
+        "messages": counts["messages"],
+        "dropped": counts["dropped"],
+        "user_lines": counts["user_lines"],
+        "robot_lines": counts["robot_lines"],
+        "regenerated": renarrator.regenerated,
+        "problems": renarrator.problems,
+        "transcript": str(transcript) if transcript is not None else None,
+        "truncated": truncated,
+        "audit": audit_transcript([line for line in chat if line.get("role") == "robot"]),
+    }
+
+
+def _copy(
+    src: Path,
+    writer: Writer,
+    metadata: dict[str, str],
+    new_frame: Frame,
+    source_sha: str,
+    backend: Any,
+    renarrator: LineRenarrator,
+    damage: list[str],
+    chat: list[dict[str, Any]],
+    counts: dict[str, int],
+    source_frames: set[str],
+    progress: Progress | None,
+    total: int,
+) -> None:
+    """Stream ``src``'s records into ``writer``, rewriting what the module doc says and nothing else."""
+    schemas: dict[int, Schema] = {}
+    schema_ids: dict[int, int] = {}
+    channels: dict[int, Channel] = {}
+    channel_ids: dict[int, int] = {}
+    started = False
+    frame_seen = False
+    last_flush: int | None = None
+    new_meta = {
+        **metadata,
+        "frame": new_frame.value,
+        "frame_policy": "renarrated",
+        "renarrated_from": json.dumps({"file": src.name, "sha256": source_sha}),
+        "renarrated_backend": backend.name,
+        "renarrated_model": backend.model,
+        "renarrated_model_sha256": backend.model_hash,
+    }
+
+    def start(profile: str = PROFILE) -> None:
+        nonlocal started
+        if not started:
+            writer.start(profile=profile, library=f"mentalist renarrate ({LIBRARY_IDENTIFIER})")
+            writer.add_metadata(METADATA_NAME, new_meta)
+            started = True
+
+    for record in _raw_records(src, damage):
+        if isinstance(record, Header):
+            start(record.profile or PROFILE)
+        elif isinstance(record, Metadata):
+            start()
+            if record.name != METADATA_NAME:  # ours is rewritten above; others travel as they are
+                writer.add_metadata(record.name, dict(record.metadata))
+        elif isinstance(record, Schema):
+            start()
+            if record.id not in schemas:
+                schemas[record.id] = record
+                schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+        elif isinstance(record, Channel):
+            start()
+            if record.id not in channels:
+                channels[record.id] = record
+                sid = schema_ids.get(record.schema_id, 0)
+                channel_ids[record.id] = writer.register_channel(
+                    record.topic, record.message_encoding, sid, dict(record.metadata)
+                )
+        elif isinstance(record, Message):
+            start()
+            channel = channels.get(record.channel_id)
+            if channel is None:
+                damage.append(f"message for unknown channel {record.channel_id}")
+                return
+            data: bytes | None = _rewrite(
+                channel.topic, record.data, new_frame, renarrator, chat, counts, source_frames, frame_seen
+            )
+            if channel.topic == "/frame":
+                frame_seen = True
+            if data is None:
+                counts["dropped"] += 1
+                continue
+            writer.add_message(
+                channel_ids[record.channel_id],
+                log_time=record.log_time,
+                data=data,
+                publish_time=record.publish_time,
+                sequence=record.sequence,
+            )
+            counts["messages"] += 1
+            if last_flush is None or record.log_time - last_flush >= _FLUSH_NS:
+                if last_flush is not None:
+                    writer.flush()
+                last_flush = record.log_time
+            if progress is not None and counts["messages"] % 500 == 0:
+                progress(counts["messages"], max(total, counts["messages"]), "copying messages")
+    start()
+
+
+def _rewrite(
+    topic: str,
+    data: bytes,
+    new_frame: Frame,
+    renarrator: LineRenarrator,
+    chat: list[dict[str, Any]],
+    counts: dict[str, int],
+    source_frames: set[str],
+    frame_seen: bool,
+) -> bytes | None:
+    """The message's new bytes (``data`` itself when unchanged), or None to drop it."""
+    if topic not in ("/chat", "/frame", "/events", "/bdi/transition", "/bdi/state"):
+        return data
+    payload = _json_payload(data)
+    if payload is None:
+        return data
+    if topic == "/chat":
+        role = payload.get("role")
+        if role == "user":
+            counts["user_lines"] += 1
+            line = renarrator.user(payload)
+        elif role == "robot":
+            counts["robot_lines"] += 1
+            if payload.get("frame"):
+                source_frames.add(str(payload["frame"]))
+            line = renarrator.robot(payload)
+        else:
+            line = payload
+        chat.append(line)
+        return _cdr_string(_dumps(line))
+    if topic == "/frame":
+        if frame_seen:
+            return None  # a later frame switch: not in a single-frame output
+        return _cdr_string(_dumps({**payload, "frame": new_frame.value, "cause": "renarrated"}))
+    if topic == "/events":
+        return None if payload.get("type") == "frame_changed" else data
+    if topic == "/bdi/transition":
+        if (payload.get("event") or {}).get("type") == "frame_changed":
+            return None
+        renarrator.transition(payload)
+        return data
+    # /bdi/state keyframe: only the active frame changes.
+    if "frame" in payload and payload["frame"] != new_frame.value:
+        return _cdr_string(_dumps({**payload, "frame": new_frame.value}))
+    return data
+
+
+__all__ = [
+    "REPLY_SITUATIONS",
+    "LineRenarrator",
+    "decision_from_dict",
+    "renarrate",
+    "renarrate_lines",
+    "sha256_file",
+]
