@@ -31,7 +31,7 @@ def any_world(request) -> World:
 
 def record(path: Path, steps: list[dict], flush: float | None = None) -> Path:
     """A real scripted session in the small house (rules backend), recorded to ``path``."""
-    from core.recording.recorder import Recorder
+    from core.recording.writer import Recorder
     from core.session.scenario import parse_scenario
     from core.session.script import run_script
 

@@ -10,7 +10,7 @@ import time
 import pytest
 from textual.widgets import Input
 
-from core.recording.recorder import inspect
+from core.recording.reader import inspect
 from tui.app import AppConfig, MentalistApp
 from tui.widgets.bdi_tables import BDITables
 from tui.widgets.chat import ChatPane

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from core.recording.recorder import RecordingError
+from core.recording.errors import RecordingError
 from core.stimuli.audit import audit_lines, audit_recording, format_audit
 from core.stimuli.renarrate import renarrate
 

@@ -11,10 +11,12 @@ import av
 import numpy as np
 import pytest
 
-from core.recording.recorder import RecordingError
+from core.paths import sha256_file
+from core.recording.errors import RecordingError
 from core.stimuli.audit import audit_recording
-from core.stimuli.export import CUE_MAX, cues, export, find_tasks, srt, vtt
-from core.stimuli.renarrate import sha256_file
+from core.stimuli.export import export
+from core.stimuli.subtitles import CUE_MAX, cues, srt, vtt
+from core.stimuli.tasks import find_tasks
 
 from .conftest import record
 
@@ -179,7 +181,7 @@ def test_workers_and_in_process_rendering_give_the_same_video(
 def test_a_creeping_robot_gets_the_same_front_images_from_workers_and_in_process() -> None:
     """Poses that move by less than the camera's still threshold per frame: the image of a pose
     must not depend on what the same renderer drew before (the workers each see every other block)."""
-    from core.stimuli.export import FRONT_BLOCK, _FrontFrames
+    from core.stimuli.front import FRONT_BLOCK, FrontFrames
     from core.stimuli.render import STILL_EPS, FrontCamera
     from core.world import load_world
 
@@ -189,7 +191,7 @@ def test_a_creeping_robot_gets_the_same_front_images_from_workers_and_in_process
     poses = np.column_stack([0.1 + step * np.arange(n), np.zeros(n), step * np.arange(n)])
     images = {}
     for workers in (0, 2):
-        front = _FrontFrames(world, "small_house", SIZE, workers, [poses])
+        front = FrontFrames(world, "small_house", SIZE, workers, [poses])
         try:
             images[workers] = [im.copy() for im in front.frames(poses)]
         finally:
@@ -250,10 +252,10 @@ def test_x264_is_kept_below_avx512_where_the_cpu_has_it() -> None:
 def test_a_failing_worker_leaves_its_frames_to_the_main_process(
     source: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import core.stimuli.export
+    import core.stimuli.front
 
     failing = [sys.executable, "-c", "raise SystemExit(3)"]
-    monkeypatch.setattr(core.stimuli.export, "_worker_command", lambda *a: failing)
+    monkeypatch.setattr(core.stimuli.front, "_worker_command", lambda *a: failing)
     result = export(source, tmp_path, ("intentional",), fps=FPS, size=SIZE)
     assert any("worker" in note and "exit code 3" in note for note in result["notes"])
     for t in result["tasks"]:

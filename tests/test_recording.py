@@ -22,8 +22,11 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-import core.recording.recorder as recording
-from core.recording.recorder import MSGDEFS, Recorder, RecordingError, inspect, read_messages, read_metadata
+import core.recording.writer as recording
+from core.recording.errors import RecordingError
+from core.recording.messages import MSGDEFS
+from core.recording.reader import inspect, read_messages, read_metadata
+from core.recording.writer import Recorder
 
 REPO = Path(__file__).resolve().parents[1]
 META = {"world": "bookstore", "seed": "7", "frame": "intentional"}
@@ -332,7 +335,7 @@ def test_sigkill_leaves_a_readable_file(tmp_path: Path) -> None:
         f"""
         import os, signal, time
         import numpy as np
-        from core.recording.recorder import Recorder
+        from core.recording.writer import Recorder
         rec = Recorder({str(path)!r}, {{"run": "kill"}}, flush_interval=0.5)
         ranges = np.full(360, np.inf)
         start = time.monotonic()

@@ -10,9 +10,11 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
 from core.language.backends import BackendError
-from core.recording.recorder import RecordingError, inspect, read_messages, read_metadata
+from core.paths import sha256_file
+from core.recording.errors import RecordingError
+from core.recording.reader import inspect, read_messages, read_metadata
 from core.stimuli.audit import audit_recording
-from core.stimuli.renarrate import decision_from_dict, renarrate, sha256_file
+from core.stimuli.renarrate import decision_from_dict, renarrate
 
 from .conftest import record
 

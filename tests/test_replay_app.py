@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from core.recording.recorder import RecordingError
+from core.recording.errors import RecordingError
 from tui.replay_app import ReplayApp
 from tui.widgets.bdi_tables import BDITables
 from tui.widgets.chat import ChatPane

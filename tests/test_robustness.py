@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from core.language.backends import make_backend
 from core.language.rules.interpreter import RulesInterpreter
-from core.recording.recorder import inspect, read_messages
+from core.recording.reader import inspect, read_messages
 from core.recording.replay import Replay
 from core.session.scenario import ScenarioError, parse_scenario
 from core.session.script import build_core

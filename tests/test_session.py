@@ -11,7 +11,7 @@ from core.agent.bdi import CATEGORIES
 from core.language.audit import audit_utterance
 from core.language.backends import make_backend
 from core.language.types import Frame, Snapshot
-from core.recording.recorder import inspect, read_messages
+from core.recording.reader import inspect, read_messages
 from core.session.scenario import ScenarioError, load_scenario, parse_scenario
 from core.session.script import build_core, run_script
 from core.session.session import FramePolicy, SessionCore

@@ -245,7 +245,7 @@ class MentalistApp(App):
             self.notify(f"recording stopped: {self.recording}")
             self.recording = None
         else:
-            from core.recording.recorder import Recorder
+            from core.recording.writer import Recorder
             from core.session.script import session_metadata
 
             path = recording_path(self.config.recordings_dir, self.world.name)

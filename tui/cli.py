@@ -125,7 +125,8 @@ def cmd_script(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from core.recording.recorder import RecordingError, inspect
+    from core.recording.errors import RecordingError
+    from core.recording.reader import inspect
 
     try:
         info = inspect(args.recording)
@@ -175,7 +176,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from core.recording.recorder import RecordingError
+    from core.recording.errors import RecordingError
 
     try:
         from tui.replay_app import ReplayApp
@@ -227,7 +228,7 @@ def _frames_arg(text: str) -> list[str]:
 
 def cmd_renarrate(args: argparse.Namespace) -> int:
     from core.language.backends import BackendError
-    from core.recording.recorder import RecordingError
+    from core.recording.errors import RecordingError
     from core.stimuli.renarrate import renarrate
 
     frame = _frames_arg(args.frame)[0]
@@ -254,7 +255,7 @@ def cmd_renarrate(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from core.recording.recorder import RecordingError
+    from core.recording.errors import RecordingError
     from core.stimuli.export import ExportError, export
 
     frames = _frames_arg(args.frames)
@@ -290,7 +291,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_audit(args: argparse.Namespace) -> int:
-    from core.recording.recorder import RecordingError
+    from core.recording.errors import RecordingError
     from core.stimuli.audit import audit_recording, format_audit
 
     try:

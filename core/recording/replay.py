@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.recording.recorder import ReadReport, RecordingError, RecordingIndex, inspect, read_messages
+from core.geometry import yaw_from_quaternion
+from core.recording.errors import RecordingError
+from core.recording.reader import ReadReport, RecordingIndex, inspect, read_messages
 
 WINDOW = 0.3  # s: a keyframe is written every 0.25 s of sim time
 POSE_TOPICS = {"/ground_truth", "/odom", "/tf", "/cmd_vel", "/scan", "/bdi/state", "/bdi/transition", "/frame"}
@@ -37,12 +39,6 @@ class ReplayState:
     scan: list[float] | None = None
     plan: list[tuple[float, float]] = field(default_factory=list)
     chat_count: int = 0
-
-
-def _yaw(q: Any) -> float:
-    import math
-
-    return math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
 
 
 def _compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -148,16 +144,16 @@ class _Applier:
         state, topic = self.state, m.topic
         if topic == "/ground_truth":
             p = m.msg.pose.pose
-            state.truth = (p.position.x, p.position.y, _yaw(p.orientation))
+            state.truth = (p.position.x, p.position.y, yaw_from_quaternion(p.orientation))
         elif topic == "/odom":
             p = m.msg.pose.pose
-            state.odom = (p.position.x, p.position.y, _yaw(p.orientation))
+            state.odom = (p.position.x, p.position.y, yaw_from_quaternion(p.orientation))
             state.belief = _compose(self.map_to_odom, state.odom)
         elif topic == "/tf":
             for tr in m.msg.transforms:
                 if tr.header.frame_id == "map" and tr.child_frame_id == "odom":
                     q = tr.transform.rotation
-                    self.map_to_odom = (tr.transform.translation.x, tr.transform.translation.y, _yaw(q))
+                    self.map_to_odom = (tr.transform.translation.x, tr.transform.translation.y, yaw_from_quaternion(q))
         elif topic == "/cmd_vel":
             state.cmd_vel = (m.msg.linear.x, m.msg.angular.z)
         elif topic == "/scan":

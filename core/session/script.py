@@ -74,7 +74,7 @@ def build_core(
     scenario: str = "",
 ) -> SessionCore:
     """A session core with its recorder, ready to tick."""
-    from core.recording.recorder import Recorder
+    from core.recording.writer import Recorder
     from core.session.session import FramePolicy
 
     world = load_world(world_name)

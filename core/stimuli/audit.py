@@ -16,23 +16,22 @@ from typing import Any
 
 from core.language.audit import ROBOT_ROLES, audit_utterance
 from core.language.types import Frame, Snapshot
-from core.recording.recorder import RecordingError, read_messages
-
-_MAGIC = b"\x89MCAP0\r\n"
+from core.recording.errors import MCAP_MAGIC, RecordingError
+from core.recording.reader import read_messages
 
 
 def _load_lines(path: Path) -> tuple[str, list[dict[str, Any]], list[str], str | None]:
     """(kind, lines, unreadable line notes, truncated reason) from a recording or a transcript."""
     try:
         with open(path, "rb") as f:
-            head = f.read(len(_MAGIC))
+            head = f.read(len(MCAP_MAGIC))
     except FileNotFoundError:
         raise RecordingError(f"{path}: no such recording or transcript") from None
     except IsADirectoryError:
         raise RecordingError(f"{path}: is a directory, not a recording or transcript") from None
     except OSError as exc:
         raise RecordingError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if head == _MAGIC or path.suffix == ".mcap":
+    if head == MCAP_MAGIC or path.suffix == ".mcap":
         stream = read_messages(path, topics={"/chat"})  # raises RecordingError for a non-MCAP file
         lines = [m.payload for m in stream if m.payload is not None]
         report = stream.report

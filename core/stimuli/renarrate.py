@@ -26,23 +26,21 @@ A source cut short is re-narrated as far as its damage; the returned dict says s
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 import random
-import struct
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mcap.exceptions import McapError
-from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
-from mcap.writer import LIBRARY_IDENTIFIER, Writer
+from mcap.writer import Writer
 
 from core.language.types import QUERIES, Decision, Frame, Snapshot, narration_rng
-from core.recording.recorder import METADATA_NAME, PROFILE, RecordingError, inspect
+from core.paths import sha256_file
+from core.recording.errors import RecordingError
+from core.recording.reader import inspect
+from core.recording.writer import CHUNK_SIZE
+from core.stimuli.rewrite import compact_json, copy_renarrated
 
 Progress = Callable[[int, int, str], None]
 
@@ -51,23 +49,6 @@ Progress = Callable[[int, int, str], None]
 REPLY_SITUATIONS = frozenset({"move", "move_random", "move_same", "stop", "stop_idle"}) | {
     f"answer_{q}" for q in QUERIES
 }
-_NS = 1_000_000_000
-_FLUSH_NS = _NS  # close a chunk each second of log time, as the Recorder does, so seeks stay short
-_CHUNK_BYTES = 256 * 1024  # the Recorder's chunk size: a replay seek decompresses one small chunk
-try:
-    from zstandard import ZstdError as _ZstdError
-except ImportError:  # pragma: no cover - zstandard is a hard dependency of mcap
-    _ZstdError = McapError
-_DAMAGE = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, RuntimeError, _ZstdError)
-
-
-def sha256_file(path: str | Path, block: int = 1 << 20) -> str:
-    """The hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(block):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def decision_from_dict(d: dict[str, Any] | None, situation: str = "") -> Decision | None:
@@ -184,46 +165,6 @@ def renarrate_lines(
     return out, r.problems
 
 
-# ---------------------------------------------------------------- raw copy
-
-
-def _cdr_string(text: str) -> bytes:
-    """A ``std_msgs/msg/String`` in little-endian CDR (as core.recording.recorder writes JSON payloads)."""
-    data = text.encode()
-    return b"\x00\x01\x00\x00" + struct.pack("<I", len(data) + 1) + data + b"\x00"
-
-
-def _read_cdr_string(data: bytes) -> str:
-    if len(data) < 8 or data[:2] != b"\x00\x01":
-        raise ValueError("not a little-endian CDR std_msgs/String")
-    (n,) = struct.unpack_from("<I", data, 4)
-    return data[8 : 8 + n - 1].decode()
-
-
-def _json_payload(data: bytes) -> dict[str, Any] | None:
-    try:
-        value = json.loads(_read_cdr_string(data))
-    except (ValueError, UnicodeDecodeError):
-        return None
-    return value if isinstance(value, dict) else None
-
-
-def _dumps(payload: dict[str, Any]) -> str:
-    return json.dumps(payload, ensure_ascii=False, allow_nan=False)
-
-
-def _raw_records(path: Path, damage: list[str]) -> Iterator[Any]:
-    """The data section's records in file order, stopping quietly (noted in ``damage``) at the first damage."""
-    with open(path, "rb") as f:
-        try:
-            for record in StreamReader(f, validate_crcs=True).records:
-                if isinstance(record, DataEnd | Footer):
-                    return
-                yield record
-        except _DAMAGE as exc:
-            damage.append(str(exc) or type(exc).__name__)
-
-
 def renarrate(
     src: Path,
     frame: str,
@@ -269,8 +210,8 @@ def renarrate(
     source_frames: set[str] = set()
     try:
         with open(tmp, "wb") as f:
-            writer = Writer(f, chunk_size=_CHUNK_BYTES)
-            _copy(
+            writer = Writer(f, chunk_size=CHUNK_SIZE)
+            copy_renarrated(
                 src,
                 writer,
                 metadata,
@@ -294,7 +235,7 @@ def renarrate(
     if transcript is not None:
         transcript = Path(transcript)
         transcript.parent.mkdir(parents=True, exist_ok=True)
-        transcript.write_text("".join(_dumps(line) + "\n" for line in chat), encoding="utf-8")
+        transcript.write_text("".join(compact_json(line) + "\n" for line in chat), encoding="utf-8")
     truncated = None
     if not info.get("complete") or damage:
         truncated = info.get("truncated_reason") or (damage[0] if damage else "no summary")
@@ -320,149 +261,11 @@ def renarrate(
     }
 
 
-def _copy(
-    src: Path,
-    writer: Writer,
-    metadata: dict[str, str],
-    new_frame: Frame,
-    source_sha: str,
-    backend: Any,
-    renarrator: LineRenarrator,
-    damage: list[str],
-    chat: list[dict[str, Any]],
-    counts: dict[str, int],
-    source_frames: set[str],
-    progress: Progress | None,
-    total: int,
-) -> None:
-    """Stream ``src``'s records into ``writer``, rewriting what the module doc says and nothing else."""
-    schemas: dict[int, Schema] = {}
-    schema_ids: dict[int, int] = {}
-    channels: dict[int, Channel] = {}
-    channel_ids: dict[int, int] = {}
-    started = False
-    frame_seen = False
-    last_flush: int | None = None
-    new_meta = {
-        **metadata,
-        "frame": new_frame.value,
-        "frame_policy": "renarrated",
-        "renarrated_from": json.dumps({"file": src.name, "sha256": source_sha}),
-        "renarrated_backend": backend.name,
-        "renarrated_model": backend.model,
-        "renarrated_model_sha256": backend.model_hash,
-    }
-
-    def start(profile: str = PROFILE) -> None:
-        nonlocal started
-        if not started:
-            writer.start(profile=profile, library=f"mentalist renarrate ({LIBRARY_IDENTIFIER})")
-            writer.add_metadata(METADATA_NAME, new_meta)
-            started = True
-
-    for record in _raw_records(src, damage):
-        if isinstance(record, Header):
-            start(record.profile or PROFILE)
-        elif isinstance(record, Metadata):
-            start()
-            if record.name != METADATA_NAME:  # ours is rewritten above; others travel as they are
-                writer.add_metadata(record.name, dict(record.metadata))
-        elif isinstance(record, Schema):
-            start()
-            if record.id not in schemas:
-                schemas[record.id] = record
-                schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
-        elif isinstance(record, Channel):
-            start()
-            if record.id not in channels:
-                channels[record.id] = record
-                sid = schema_ids.get(record.schema_id, 0)
-                channel_ids[record.id] = writer.register_channel(
-                    record.topic, record.message_encoding, sid, dict(record.metadata)
-                )
-        elif isinstance(record, Message):
-            start()
-            channel = channels.get(record.channel_id)
-            if channel is None:
-                damage.append(f"message for unknown channel {record.channel_id}")
-                return
-            data: bytes | None = _rewrite(
-                channel.topic, record.data, new_frame, renarrator, chat, counts, source_frames, frame_seen
-            )
-            if channel.topic == "/frame":
-                frame_seen = True
-            if data is None:
-                counts["dropped"] += 1
-                continue
-            writer.add_message(
-                channel_ids[record.channel_id],
-                log_time=record.log_time,
-                data=data,
-                publish_time=record.publish_time,
-                sequence=record.sequence,
-            )
-            counts["messages"] += 1
-            if last_flush is None or record.log_time - last_flush >= _FLUSH_NS:
-                if last_flush is not None:
-                    writer.flush()
-                last_flush = record.log_time
-            if progress is not None and counts["messages"] % 500 == 0:
-                progress(counts["messages"], max(total, counts["messages"]), "copying messages")
-    start()
-
-
-def _rewrite(
-    topic: str,
-    data: bytes,
-    new_frame: Frame,
-    renarrator: LineRenarrator,
-    chat: list[dict[str, Any]],
-    counts: dict[str, int],
-    source_frames: set[str],
-    frame_seen: bool,
-) -> bytes | None:
-    """The message's new bytes (``data`` itself when unchanged), or None to drop it."""
-    if topic not in ("/chat", "/frame", "/events", "/bdi/transition", "/bdi/state"):
-        return data
-    payload = _json_payload(data)
-    if payload is None:
-        return data
-    if topic == "/chat":
-        role = payload.get("role")
-        if role == "user":
-            counts["user_lines"] += 1
-            line = renarrator.user(payload)
-        elif role == "robot":
-            counts["robot_lines"] += 1
-            if payload.get("frame"):
-                source_frames.add(str(payload["frame"]))
-            line = renarrator.robot(payload)
-        else:
-            line = payload
-        chat.append(line)
-        return _cdr_string(_dumps(line))
-    if topic == "/frame":
-        if frame_seen:
-            return None  # a later frame switch: not in a single-frame output
-        return _cdr_string(_dumps({**payload, "frame": new_frame.value, "cause": "renarrated"}))
-    if topic == "/events":
-        return None if payload.get("type") == "frame_changed" else data
-    if topic == "/bdi/transition":
-        if (payload.get("event") or {}).get("type") == "frame_changed":
-            return None
-        renarrator.transition(payload)
-        return data
-    # /bdi/state keyframe: only the active frame changes.
-    if "frame" in payload and payload["frame"] != new_frame.value:
-        return _cdr_string(_dumps({**payload, "frame": new_frame.value}))
-    return data
-
-
 __all__ = [
     "REPLY_SITUATIONS",
     "LineRenarrator",
+    "Progress",
     "decision_from_dict",
     "renarrate",
     "renarrate_lines",
-    "sha256_file",
 ]

@@ -160,9 +160,6 @@ class VideoWriter:
         self.close()
 
 
-# ---------------------------------------------------------------- plan view
-
-
 @cache
 def _font(size: int) -> Any:
     from PIL import ImageFont
@@ -173,7 +170,7 @@ def _font(size: int) -> Any:
         return ImageFont.load_default()
 
 
-class PlanView:
+class PlanRenderer:
     """Top-down frames of one world: a static background drawn once, then plan, trail and robot per frame."""
 
     def __init__(
@@ -301,9 +298,6 @@ class PlanView:
         box = draw.textbbox((8, 6), text, font=font)
         draw.rectangle([box[0] - 4, box[1] - 3, box[2] + 4, box[3] + 3], fill=(255, 255, 255))
         draw.text((8, 6), text, fill=LABEL, font=font)
-
-
-# ---------------------------------------------------------------- front view
 
 
 class FrontCamera:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from core.recording.recorder import read_messages
+from core.recording.reader import read_messages
 from core.session.scenario import load_scenario
 from core.session.script import run_script
 
