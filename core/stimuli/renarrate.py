@@ -22,6 +22,9 @@ The output is a fixed-frame session, whatever the source did:
   ``renarrated_from`` = the source's file name and sha256.
 
 A source cut short is re-narrated as far as its damage; the returned dict says so.
+
+This module regenerates the lines (:class:`LineRenarrator`, :func:`renarrate_lines`) and drives
+the copy; the record-for-record copy itself is :mod:`core.stimuli.rewrite`.
 """
 
 from __future__ import annotations
