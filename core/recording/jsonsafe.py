@@ -9,6 +9,10 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+# Tuples, not ``X | Y`` unions: a union written in the function is built again on every call.
+_PLAIN = (str, int, bool)
+_SEQUENCES = (list, tuple, set, frozenset)
+
 
 @runtime_checkable
 class SupportsToDict(Protocol):
@@ -25,16 +29,22 @@ def json_safe(value: Any) -> Any:
     become None; numpy arrays and scalars become Python ones; anything else unknown becomes its
     ``str``, because a diagnostic payload must never stop a session.
     """
-    # Enums first: a StrEnum or IntEnum would otherwise pass as the str or int it also is.
+    kind = type(value)
+    # Plain leaves by their exact type, first: most of a payload is these.
+    if value is None or kind is str or kind is int or kind is bool:
+        return value
+    if kind is float:
+        return value if math.isfinite(value) else None
+    # Enums before their bases: a StrEnum or IntEnum would pass as the str or int it also is.
     if isinstance(value, Enum):
         return json_safe(value.value)
-    if value is None or isinstance(value, bool | int | str):
+    if isinstance(value, _PLAIN):
         return value
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
         return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple | set | frozenset):
+    if isinstance(value, _SEQUENCES):
         return [json_safe(v) for v in value]
     if isinstance(value, np.ndarray):
         return json_safe(value.tolist())
