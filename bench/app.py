@@ -85,7 +85,7 @@ def _time_to_screen() -> float | None:
 
 def bench_app(quick: bool = False) -> list[Figure]:
     """The app at real time: redraws/s and CPU (rules: model aside), echo latency while a model streams, start-up."""
-    from core.language.llm.engine import embedded_model_path, llama_cpp_available
+    from core.language.llm.model_file import embedded_model_path, llama_cpp_available
 
     seconds = 3.0 if quick else 8.0
     plain = asyncio.run(_drive_and_type("rules", seconds))

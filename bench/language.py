@@ -24,9 +24,10 @@ from unittest import mock
 
 from bench.run import Figure, figure
 from core.language.types import Decision, Frame, NavState, PoseState, Snapshot, TargetState
+from core.paths import eval_commands
 from core.world import World, load_world
 
-EVAL_COMMANDS = Path("/work/shared/eval/commands.toml")
+EVAL_COMMANDS = eval_commands()  # ../shared/eval/commands.toml from the repository root
 
 # Commands whose places the world files do not spell out (world knowledge is needed:
 # Napoleon -> history, juice -> fridge), and unknown places that must not move the robot.
@@ -211,7 +212,7 @@ def bench_language(quick: bool = False) -> list[Figure]:
 
 
 def _bench(backend: Any, quick: bool, rss0: float) -> list[Figure]:
-    from core.language.llm.layers import LLMInterpreter
+    from core.language.llm.command import LLMInterpreter
 
     g = "language"
     figs: list[Figure] = []
@@ -296,7 +297,7 @@ def _session_first_tokens(scenario: str = "paper_bookstore") -> list[Figure]:
     """First tokens as a user meets them: a shipped scenario in real time, the simulator beside the model.
 
     Its own backend with a session's settings. A session's prompts are evaluated once and
-    kept (llm_engine.prompt_cache_dir): the first run of a scenario evaluates them, later
+    kept (core.paths.prompt_cache_dir): the first run of a scenario evaluates them, later
     runs load them. Both are timed here, then the session runs as a later run does.
     """
     from core.language.backends import make_backend
@@ -338,7 +339,7 @@ def _session_first_tokens(scenario: str = "paper_bookstore") -> list[Figure]:
 def _overhead(engine: Any, narrator: Any, world: World, reps: int) -> Figure:
     from llama_cpp import Llama
 
-    from core.language.llm.layers import guard, tidy
+    from core.language.llm.guard import guard, tidy
 
     moving, _ = sample_snapshots(world)[0]
     messages = narrator.messages("answer_state", Frame.INTENTIONAL, moving)

@@ -13,7 +13,7 @@ import pytest
 
 from core.world import World, load_world
 
-# Evaluated prompts are kept between runs (core.language.llm.engine.prompt_cache_dir): the tests
+# Evaluated prompts are kept between runs (core.paths.prompt_cache_dir): the tests
 # keep theirs in a folder of their own per process, never in the user's cache.
 os.environ["MENTALIST_CACHE_DIR"] = _CACHE = tempfile.mkdtemp(prefix="mentalist-test-cache-")
 atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)

@@ -26,8 +26,8 @@ import pytest
 from bench.language import sample_snapshots
 from core.language.audit import audit_utterance
 from core.language.backends import BackendError, make_backend
-from core.language.llm.engine import embedded_model_path, llama_cpp_available
-from core.language.llm.layers import guard
+from core.language.llm.guard import guard
+from core.language.llm.model_file import embedded_model_path, llama_cpp_available
 from core.language.rules.interpreter import RulesInterpreter
 from core.language.types import Decision, Frame
 from tests.conftest import world

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import random
 import tomllib
 from pathlib import Path
@@ -10,13 +11,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from core.language.rules.interpreter import RulesInterpreter, normalise, stem, words
+from core.language.rules.interpreter import RulesInterpreter
+from core.language.rules.text import normalise, stem, words
 from core.language.types import QUERIES, Decision, NavState, PoseState, Snapshot, TargetState
+from core.paths import eval_commands
 from core.world import World, load_world
 
-EVAL = Path(__file__).resolve().parents[1] / "shared" / "eval" / "commands.toml"
-if not EVAL.exists():
-    EVAL = Path("/work/shared/eval/commands.toml")
+# The shared eval file beside the checkout (as bench/language.py reads it; the variable points elsewhere).
+EVAL = Path(os.environ.get("MENTALIST_EVAL_COMMANDS") or eval_commands())
 
 RANDOM = "<random>"  # expect a random-choice move
 

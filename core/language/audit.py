@@ -34,8 +34,8 @@ from functools import cache
 from itertools import pairwise
 from typing import Any
 
-from core.language.rules.interpreter import expand_contractions, find, load_prompt, stem
 from core.language.rules.narrator import format_number
+from core.language.rules.text import expand_contractions, find, load_prompt, stem
 from core.language.types import Frame, Snapshot
 
 _NUM = r"[-+]?\d+(?:\.\d+)?"

@@ -19,13 +19,20 @@ back to the rules for that call; ``Backend.pop_notices()`` says when.
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
-from core.language.types import Frame, Snapshot
+from core.language.interfaces import Engine, Interpreter, Narrator
+from core.language.notices import Notices
+from core.language.types import IDLE, Frame, NavState, PoseState, Snapshot
+from core.world import World
 
-# The measured best command layer per backend (see core/bench_language.py and the tests):
+if TYPE_CHECKING:
+    from core.language.llm.engine import LocalEngine
+
+# The measured best command layer per backend (see bench/language.py and the tests):
 # SmolLM2-135M does not ground a single indirect reference the rules miss, and would move the
 # robot for unknown places, so its decisions gate on a probability no wrong answer reached.
 EMBEDDED_MODE = "combined"
@@ -46,17 +53,21 @@ SPECS = "rules, auto, embedded, gguf:PATH or openai:URL#MODEL"
 
 @dataclass
 class Backend:
-    """The command interpreter and the narrator of one session, and what to record about them."""
+    """The command interpreter and the narrator of one session, and what to record about them.
+
+    It provides every member of :class:`~core.language.interfaces.LanguageBackend`; the rules
+    backend's layers have no-op ``warm``, ``anticipate`` and ``cancel`` and it has no engines.
+    """
 
     name: str  # rules | embedded | gguf | openai
-    interpreter: Any
-    narrator: Any
+    interpreter: Interpreter
+    narrator: Narrator
     model: str = ""  # model file or name (with the server URL for openai)
     model_hash: str = ""  # sha256 of the GGUF file; empty for a server
     notes: list[str] = field(default_factory=list)  # notices from building it (e.g. why auto chose rules)
     blocking: bool = False  # True: interpret/narrate may take seconds, call them from a worker thread
-    engines: list[Any] = field(default_factory=list, repr=False)
-    notices: Any = field(default=None, repr=False)  # llm.Notices: what went wrong since the last pop
+    engines: list[Engine] = field(default_factory=list, repr=False)
+    notices: Notices = field(default_factory=Notices, repr=False)  # what went wrong since the last pop
 
     def describe(self) -> str:
         """The backend as a session shows it: name, and the model when there is one."""
@@ -64,7 +75,7 @@ class Backend:
 
     def pop_notices(self) -> list[str]:
         """Notices since the last call (a model timed out, a server went down or came back)."""
-        return self.notices.pop() if self.notices is not None else []
+        return self.notices.pop()
 
     def cancel(self) -> None:
         """Cancel every running generation (a narration returns the rules' line, a decision the rules')."""
@@ -74,38 +85,37 @@ class Backend:
 
     def cancel_narration(self) -> None:
         """Cancel the running narration only (a new command came in while the robot was speaking)."""
-        if hasattr(self.narrator, "cancel"):
-            with contextlib.suppress(Exception):
-                self.narrator.cancel()
+        with contextlib.suppress(Exception):
+            self.narrator.cancel()
 
-    def warm(self, world: Any, frame: Frame | str, snapshot: Snapshot | None = None) -> None:
+    def warm(self, world: World, frame: Frame | str, snapshot: Snapshot | None = None) -> None:
         """Evaluate the prompts' fixed prefixes in the background so that the first turn is fast.
 
         The narrator's first: every robot line needs it, while the command layer asks the
         model only what the rules cannot ground.
         """
-        if hasattr(self.narrator, "warm") and snapshot is not None:
+        if snapshot is not None:
             self.narrator.warm(frame, snapshot)
-        if hasattr(self.interpreter, "warm"):
-            self.interpreter.warm(world)
+        self.interpreter.warm(world)
 
     def anticipate(self, situation: str, frame: Frame | str, snapshot: Snapshot) -> None:
         """Let an in-process model start on a line expected soon (see ``LLMNarrator.anticipate``)."""
-        if hasattr(self.narrator, "anticipate"):
-            with contextlib.suppress(Exception):
-                self.narrator.anticipate(situation, frame, snapshot)
+        with contextlib.suppress(Exception):
+            self.narrator.anticipate(situation, frame, snapshot)
 
-    def local_engines(self) -> list[Any]:
+    def local_engines(self) -> list[LocalEngine]:
         """The in-process models (llama.cpp) among the engines: those that evaluate prompts ahead."""
         from core.language.llm.engine import LocalEngine
 
         return [e for e in self.engines if isinstance(e, LocalEngine)]
 
-    def prepare(self, world: Any, frames: Any = tuple(Frame), timeout: float = 600.0) -> list[PreparedPrompts]:
+    def prepare(
+        self, world: World, frames: Iterable[Frame | str] = tuple(Frame), timeout: float = 600.0
+    ) -> list[PreparedPrompts]:
         """Evaluate, and keep on disk, the prompts a session in ``world`` starts with (each of
         ``frames``' narrator prompt, then the world's command prompt), one frame at a time, so
         that even the first session's first lines are the model's (see
-        ``llm_engine.prompt_cache_dir``). Only an in-process model has prompts to prepare:
+        ``core.paths.prompt_cache_dir``). Only an in-process model has prompts to prepare:
         otherwise an empty list. Raises TimeoutError after ``timeout`` seconds for one frame.
         """
         import time
@@ -147,10 +157,8 @@ class PreparedPrompts:
     saved: int
 
 
-def at_rest(world: Any) -> Snapshot:
+def at_rest(world: World) -> Snapshot:
     """The snapshot of a robot at ``world``'s spawn with no goal: what a session starts from."""
-    from core.language.types import NavState, PoseState
-
     spawn = world.spawn
     return Snapshot(
         t=0.0,
@@ -159,7 +167,7 @@ def at_rest(world: Any) -> Snapshot:
         confidence=1.0,
         position_source="odometry",
         target=None,
-        nav=NavState("IDLE"),
+        nav=NavState(IDLE),
         cmd_vel_linear=0.0,
         cmd_vel_angular=0.0,
         places=tuple(w.name for w in world.waypoints),
@@ -182,8 +190,11 @@ def _local(
     narration_timeout: float | None,
     n_threads: int | None,
 ) -> Backend:
-    from core.language.llm.engine import LocalEngine, ModelError, check_gguf, file_sha256, llama_cpp_available
-    from core.language.llm.layers import LLMInterpreter, LLMNarrator, Notices
+    from core.language.llm.command import LLMInterpreter
+    from core.language.llm.engine import LocalEngine
+    from core.language.llm.generation import ModelError
+    from core.language.llm.model_file import check_gguf, file_sha256, llama_cpp_available
+    from core.language.llm.narrator import LLMNarrator
 
     if not llama_cpp_available():
         raise BackendError(
@@ -227,8 +238,10 @@ def _local(
 def _server(
     url: str, model: str, *, mode: str | None, decision_timeout: float | None, narration_timeout: float | None
 ) -> Backend:
-    from core.language.llm.engine import ModelError, ServerEngine
-    from core.language.llm.layers import LLMInterpreter, LLMNarrator, Notices
+    from core.language.llm.command import LLMInterpreter
+    from core.language.llm.generation import ModelError
+    from core.language.llm.narrator import LLMNarrator
+    from core.language.llm.server import ServerEngine
 
     try:
         engine = ServerEngine(url, model)
@@ -293,7 +306,7 @@ def make_backend(
     decision and each narration (defaults: 8 s / 10 s in-process, 1.5 s / 10 s
     for a server); ``n_threads`` the CPU threads of an in-process model.
     """
-    from core.language.llm.engine import embedded_model_path, llama_cpp_available
+    from core.language.llm.model_file import embedded_model_path, llama_cpp_available
 
     spec = (spec or "auto").strip()
     options = {

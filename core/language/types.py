@@ -14,6 +14,8 @@ from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 from typing import Any, Literal
 
+from core.nav.status import GoalStatus
+
 
 class Frame(StrEnum):
     """The three explanation frames (Dennett's three stances)."""
@@ -47,7 +49,8 @@ class Frame(StrEnum):
         return order[(order.index(self) + 1) % len(order)]
 
 
-Action = Literal["move", "chat", "stop"]
+# What the robot does about an utterance (not the BDI agent's ``core.agent.bdi.Action``).
+DecisionAction = Literal["move", "chat", "stop"]
 
 # What a chat decision is about; the narrator has phrasings for each.
 QUERIES = (
@@ -70,7 +73,7 @@ QUERIES = (
 class Decision:
     """What the robot will do about one user utterance. Never depends on the frame."""
 
-    action: Action
+    action: DecisionAction
     target: str | None = None  # a waypoint id when action == "move"
     query: str | None = None  # one of QUERIES when action == "chat"
     random_choice: bool = False  # the target was picked at random on request
@@ -97,9 +100,15 @@ class TargetState:
     yaw: float
 
 
+# A snapshot's navigation status is the goal's GoalStatus by name, or IDLE when there is no goal.
+IDLE = "IDLE"
+ACTIVE_STATUSES = frozenset({GoalStatus.ACCEPTED.name, GoalStatus.EXECUTING.name})  # a goal being pursued
+SUCCEEDED = GoalStatus.SUCCEEDED.name
+
+
 @dataclass(frozen=True)
 class NavState:
-    status: str  # IDLE, ACCEPTED, EXECUTING, SUCCEEDED, CANCELED, ABORTED
+    status: str  # IDLE, or a GoalStatus name: ACCEPTED, EXECUTING, SUCCEEDED, CANCELED, ABORTED
     distance_remaining: float = 0.0
     eta: float = 0.0
     navigation_time: float = 0.0
@@ -162,7 +171,7 @@ class Snapshot:
             position_source=str(d.get("position_source", "odometry")),
             target=TargetState(**target) if target else None,
             nav=NavState(
-                status=str(nav.get("status", "IDLE")),
+                status=str(nav.get("status", IDLE)),
                 distance_remaining=float(nav.get("distance_remaining", 0.0)),
                 eta=float(nav.get("eta", 0.0)),
                 navigation_time=float(nav.get("navigation_time", 0.0)),

@@ -18,8 +18,8 @@ from collections.abc import Callable, Mapping
 from functools import cache
 from typing import Any
 
-from core.language.rules.interpreter import ACTIVE_STATUSES, load_prompt
-from core.language.types import SITUATIONS, Decision, Frame, Snapshot, Utterance
+from core.language.rules.text import load_prompt
+from core.language.types import ACTIVE_STATUSES, IDLE, SITUATIONS, Decision, Frame, Snapshot, Utterance
 
 # Decimal places of each kind of number said aloud.
 PRECISION: dict[str, int] = {
@@ -86,7 +86,7 @@ def snapshot_fields(
         "yaw": format_number(s.pose.yaw, "yaw"),
         "confidence_pct": format_number(s.confidence, "percent"),
         "source": s.position_source or "odometry",
-        "status": s.nav.status or "IDLE",
+        "status": s.nav.status or IDLE,
         "linear_x": format_number(s.cmd_vel_linear, "velocity"),
         "angular_z": format_number(s.cmd_vel_angular, "velocity"),
         "recoveries": format_number(s.nav.recoveries, "count"),
@@ -143,7 +143,13 @@ def _default_phrasings() -> dict[str, Any]:
 
 
 class RulesNarrator:
-    """Snapshot + situation + frame -> :class:`Utterance`, from ``prompts/phrasings.toml``."""
+    """Snapshot + situation + frame -> :class:`Utterance`, from ``prompts/phrasings.toml``.
+
+    A line is picked at once: :meth:`warm`, :meth:`anticipate` and :meth:`cancel` are
+    no-ops, there for the :class:`~core.language.interfaces.Narrator` interface.
+    """
+
+    wait_cold = False  # nothing is ever cold here (see LLMNarrator)
 
     def __init__(self, phrasings: Mapping[str, Any] | None = None) -> None:
         self.phrasings = dict(phrasings) if phrasings is not None else _default_phrasings()
@@ -195,8 +201,26 @@ class RulesNarrator:
         snapshot: Snapshot,
         decision: Decision | None = None,
         rng: random.Random | None = None,
+        on_token: Callable[[str], None] | None = None,
+        on_reset: Callable[[], None] | None = None,
     ) -> Utterance:
-        """Say ``situation`` in ``frame`` about ``snapshot``; a variant is picked with ``rng``."""
+        """Say ``situation`` in ``frame`` about ``snapshot``; a variant is picked with ``rng``.
+
+        ``on_token`` and ``on_reset`` are accepted for the Narrator interface and never
+        called: a rules line is whole at once, nothing streams.
+        """
         rng = rng or random.Random()
         options = self.variants(situation, frame, snapshot, decision, rng)
         return Utterance(rng.choice(options), Frame(frame), situation, "rules", snapshot)
+
+    def warm(self, frame: Frame | str, snapshot: Snapshot) -> None:
+        """Nothing to evaluate ahead."""
+
+    def anticipate(
+        self, situation: str, frame: Frame | str, snapshot: Snapshot, decision: Decision | None = None
+    ) -> bool:
+        """Nothing to start on ahead: False (nothing queued)."""
+        return False
+
+    def cancel(self) -> None:
+        """Nothing runs in the background to cancel."""
