@@ -103,7 +103,7 @@ def bench_planner(quick: bool = False) -> list[Figure]:
 def long_recording(minutes: float, path: Path) -> Path:
     """A recording of ``minutes`` of sim time with a new random goal whenever the robot is idle."""
     from core.language.backends import make_backend
-    from core.session.script import build_core
+    from core.session.builder import build_core
 
     if path.exists():
         return path

@@ -506,7 +506,7 @@ def test_anticipation_gives_way_to_a_call(backend):
 @needs_model
 @pytest.mark.slow
 def test_a_session_anticipates_the_arrival_and_records_latencies(tmp_path):
-    from core.session.script import build_core
+    from core.session.builder import build_core
     from core.session.session import Session
 
     b = make_backend("embedded", decision_timeout=120.0, narration_timeout=120.0)

@@ -7,7 +7,7 @@ from dataclasses import asdict
 
 from core.language.backends import make_backend
 from core.recording.replay import Replay
-from core.session.script import build_core
+from core.session.builder import build_core
 
 
 def _record(path, world="small_house", say="Go to the kitchen table", ticks=300):

@@ -21,8 +21,8 @@ from core.language.backends import make_backend
 from core.language.rules.interpreter import RulesInterpreter
 from core.recording.recorder import inspect, read_messages
 from core.recording.replay import Replay
+from core.session.builder import build_core
 from core.session.scenario import ScenarioError, parse_scenario
-from core.session.script import build_core
 from core.sim.simulator import MAX_ANGULAR, MAX_LINEAR
 
 from .conftest import world
@@ -152,7 +152,7 @@ def test_a_bad_scenario_file_exits_non_zero_with_one_line(tmp_path):
 CHILD = """
 import sys, time
 from core.language.backends import make_backend
-from core.session.script import build_core
+from core.session.builder import build_core
 core = build_core("bookstore", seed=0, frame="intentional", backend=make_backend("rules"), out=sys.argv[1])
 while True:
     if not core.robot.navigator.active:

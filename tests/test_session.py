@@ -12,9 +12,11 @@ from core.language.audit import audit_utterance
 from core.language.backends import make_backend
 from core.language.types import Frame, Snapshot
 from core.recording.recorder import inspect, read_messages
+from core.session.builder import build_core
+from core.session.cycle import SessionCore
+from core.session.policy import FramePolicy
 from core.session.scenario import ScenarioError, load_scenario, parse_scenario
-from core.session.script import build_core, run_script
-from core.session.session import FramePolicy, SessionCore
+from core.session.script import run_script
 
 
 def _core(world_name="bookstore", frame="intentional", seed=0, **kw) -> SessionCore:

@@ -1,19 +1,18 @@
 """The Textual app: chat with the robot, watch the plan view, see its BDI state, switch frames live.
 
-The app owns no robot logic: it runs a :class:`core.session.session.Session` as
-asyncio tasks in its own event loop, subscribes to the core's events and
-renders them. High-rate state (every 20 Hz tick) is kept as "latest only" and
-drawn by timers; discrete events (utterances, notices, frame changes) become
+The app owns no robot logic: it runs a :class:`core.session.session.Session` (built by
+:func:`core.session.builder.build_session`) as asyncio tasks in its own event loop,
+subscribes to the core's events and renders them. It reads the session only through its
+read-only :class:`core.session.view.SessionView`. High-rate state (every 20 Hz tick) is
+read by timers, "latest only"; discrete events (utterances, notices, frame changes) become
 Textual messages.
 """
 
 from __future__ import annotations
 
 import contextlib
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import datetime
 from pathlib import Path
 from typing import ClassVar
 
@@ -26,10 +25,13 @@ from textual.css.query import NoMatches
 from textual.message import Message
 from textual.widgets import Footer
 
-import core.sim.quiet
-from core.language.backends import Backend, make_backend
+from core.language.interfaces import LanguageBackend
 from core.language.types import Frame
-from core.session.session import Session, SessionEvent
+from core.paths import RECORDINGS
+from core.session.builder import SessionConfig, build_session, recording_path, start_recording
+from core.session.events import SessionEvent
+from core.session.session import Session
+from core.sim import quiet
 from core.world import load_world, world_names
 from tui.widgets.bdi_tables import BDITables
 from tui.widgets.camera_view import CameraView
@@ -37,8 +39,6 @@ from tui.widgets.chat import ChatPane
 from tui.widgets.frame_switcher import FrameSwitcher
 from tui.widgets.plan_view import PlanState, PlanView
 from tui.widgets.status_bar import StatusBar
-
-RECORDINGS = Path("recordings")
 
 
 @dataclass
@@ -55,25 +55,20 @@ class AppConfig:
     paused: bool = False  # start with the sim held (snapshot tests)
 
 
-def recording_path(directory: Path, world: str) -> Path:
-    """A new timestamped file name; never one that exists (two recordings in one second)."""
-    stem = f"session-{datetime.now():%Y%m%d-%H%M%S}-{world}"
-    path, n = directory / f"{stem}.mcap", 2
-    while path.exists():
-        path, n = directory / f"{stem}-{n}.mcap", n + 1
-    return path
-
-
-def build_session(config: AppConfig, backend: Backend | None = None) -> tuple[Session, Path | None]:
-    """The session the app runs (built before the screen is drawn, so nothing prints over it)."""
-    from core.session.script import build_core
-
-    backend = backend or make_backend(config.llm)
+def app_session(config: AppConfig, backend: LanguageBackend | None = None) -> tuple[Session, Path | None]:
+    """The session the app runs and its recording (built before the screen is drawn, so nothing prints over it)."""
     out = recording_path(config.recordings_dir, config.world) if config.record else None
-    core = build_core(config.world, seed=config.seed, frame=config.frame, backend=backend, out=out)
-    session = Session(core, realtime=config.realtime, speed=config.speed)
-    session.paused = config.paused
-    return session, out
+    session_config = SessionConfig(
+        config.world,
+        config.seed,
+        config.frame,
+        llm=config.llm,
+        record_to=out,
+        realtime=config.realtime,
+        speed=config.speed,
+        paused=config.paused,
+    )
+    return build_session(session_config, backend), out
 
 
 class MentalistCommands(Provider):
@@ -130,10 +125,10 @@ class MentalistApp(App):
         super().__init__()
         self.config = config or AppConfig()
         if session is None:
-            session, recording = build_session(self.config)
+            session, recording = app_session(self.config)
         self.session = session
         self.recording = recording
-        self.world = session.core.world
+        self.world = session.view.world
         self._trail: list[tuple[float, float]] = []
         self._last_trail_t = -1.0
         self.utterances: list[dict] = []
@@ -146,13 +141,13 @@ class MentalistApp(App):
                 yield PlanView(self.world, show_lidar=self.config.show_lidar, id="plan")
                 yield CameraView(id="camera", classes="hidden")
             with Vertical(id="right"):
-                yield FrameSwitcher(self.session.core.frame, id="frames")
+                yield FrameSwitcher(self.session.view.frame, id="frames")
                 yield ChatPane(id="chat")
                 yield BDITables(id="bdi")
         yield Footer()
 
     def on_mount(self) -> None:
-        core.sim.quiet.enabled = False  # the screen is ours now
+        quiet.enabled = False  # the screen is ours now
         self._attach(self.session)
         self._timers = [
             self.set_interval(1 / self.PLAN_HZ, self._guarded(self._refresh_plan)),
@@ -172,19 +167,19 @@ class MentalistApp(App):
 
     def _attach(self, session: Session) -> None:
         self.session = session
-        self.world = session.core.world
+        view = session.view
+        self.world = view.world
         session.core.subscribe(self._on_core_event)
         session.start()
-        backend = session.core.backend
-        self.sub_title = f"{self.world.display_name} - {backend}"
-        self.query_one(FrameSwitcher).show(session.core.frame)
+        self.sub_title = f"{self.world.display_name} - {view.backend}"
+        self.query_one(FrameSwitcher).show(view.frame)
         chat = self.query_one(ChatPane)
         places = ", ".join(w.name for w in self.world.waypoints[:6])
         chat.add_notice(
             f"{self.world.display_name}: try 'Go to the {self.world.waypoints[0].name}' or "
             f"'What is your state?'. Places: {places}, ..."
         )
-        for text in session.core.notices:
+        for text in view.notices:
             chat.add_notice(text)
 
     def _on_core_event(self, event: SessionEvent) -> None:
@@ -226,7 +221,7 @@ class MentalistApp(App):
         self.session.core.set_frame(frame, cause="user")
 
     def action_cycle_frame(self) -> None:
-        self.switch_frame(self.session.core.frame.next())
+        self.switch_frame(self.session.view.frame.next())
 
     def action_stop_robot(self) -> None:
         self.session.submit("stop")
@@ -239,20 +234,13 @@ class MentalistApp(App):
         plan.show_lidar = not plan.show_lidar
 
     def action_toggle_recording(self) -> None:
-        core = self.session.core
-        if core.recorder is not None and not core.recorder.error:
-            core.detach_recorder()
+        if self.session.view.recording:
+            self.session.core.detach_recorder()
             self.notify(f"recording stopped: {self.recording}")
             self.recording = None
         else:
-            from core.recording.recorder import Recorder
-            from core.session.script import session_metadata
-
             path = recording_path(self.config.recordings_dir, self.world.name)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            meta = session_metadata(self.world.name, core.seed, core.frame.value, make_backend("rules"))
-            meta["language_backend"] = core.backend
-            core.attach_recorder(Recorder(path, meta))
+            start_recording(self.session.core, path)
             self.recording = path
             self.notify(f"recording to {path}")
 
@@ -262,55 +250,44 @@ class MentalistApp(App):
         old = self.session
         await old.stop()
         self.config.world = name
-        self.config.frame = old.core.frame.value
-        session, self.recording = build_session(self.config)
+        self.config.frame = old.view.frame.value
+        session, self.recording = app_session(self.config)
         self._trail = []
-        self.query_one(PlanView).set_world(session.core.world)
+        self.query_one(PlanView).set_world(session.view.world)
         self._attach(session)
 
     # ---- timers ---------------------------------------------------------
     def _refresh_plan(self) -> None:
-        core = self.session.core
-        robot = core.robot
-        pose = robot.pose
-        if core.time - self._last_trail_t >= 0.25:
+        view = self.session.view
+        pose = view.pose
+        if view.time - self._last_trail_t >= 0.25:
             self._trail.append((pose.x, pose.y))
-            self._last_trail_t = core.time
+            self._last_trail_t = view.time
             self._trail = self._trail[-800:]
-        nav = robot.navigator
-        path = nav.plan.poses if nav.plan is not None and nav.active else []
-        hits = []
         plan_view = self.query_one(PlanView)
-        if plan_view.show_lidar and robot.scan_points is not None:
-            c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-            hits = [(pose.x + c * px - s * py, pose.y + s * px + c * py) for px, py in robot.scan_points[::3]]
-        plan_view.update_state(
-            PlanState(
-                pose.x, pose.y, pose.yaw, list(path), list(self._trail), hits, nav.goal.label if nav.goal else None
-            )
-        )
+        hits = view.lidar_hits(every=3) if plan_view.show_lidar else []
+        plan_view.update_state(PlanState(pose.x, pose.y, pose.yaw, view.plan, list(self._trail), hits, view.target))
 
     def _refresh_tables(self) -> None:
         # The tables and the status bar change slowly to the eye: 4 Hz keeps the CPU for the map.
-        agent = self.session.core.agent
-        self.query_one(BDITables).show(agent.beliefs.all(), tuple(agent.desires), agent.intention)
-        core = self.session.core
-        snap = core.snapshot()
+        view = self.session.view
+        self.query_one(BDITables).show(view.beliefs, view.desires, view.intention)
+        snap = view.snapshot()
         self.query_one(StatusBar).show(
             world=self.world.name,
-            t=core.time,
+            t=view.time,
             rtf=self.session.real_time_factor,
             nav=snap.nav.status,
             distance=snap.nav.distance_remaining,
             eta=snap.nav.eta,
-            backend=core.backend,
-            recording=self.recording.name if self.recording and core.recorder and not core.recorder.error else None,
+            backend=view.backend,
+            recording=self.recording.name if self.recording and view.recording else None,
         )
 
     def _refresh_camera(self) -> None:
         camera = self.query_one(CameraView)
         if not camera.has_class("hidden"):
-            camera.show(self.session.core.robot.sim.camera_image(96, 72))
+            camera.show(self.session.view.camera_image(96, 72))
 
     async def action_quit(self) -> None:
         for timer in self._timers:
@@ -326,7 +303,7 @@ class MentalistApp(App):
 def run_app(config: AppConfig) -> int:
     """Open the app; returns the exit status."""
     load_world(config.world)  # a bad world name fails here, before the screen is taken
-    session, recording = build_session(config)
+    session, recording = app_session(config)
     app = MentalistApp(config, session, recording)
     try:
         app.run()

@@ -47,6 +47,7 @@ def cmd_worlds(args: argparse.Namespace) -> int:
 
 def cmd_goto(args: argparse.Namespace) -> int:
     from core.nav.drive import drive_to
+    from core.nav.navigator import GoalStatus
 
     world = _world(args.world)
     if args.waypoint not in world.waypoint_ids:
@@ -69,7 +70,7 @@ def cmd_goto(args: argparse.Namespace) -> int:
         print(f"  goal                  x={r.goal.x:.3f} y={r.goal.y:.3f} yaw={r.goal.yaw:.3f}")
         print(f"  position error {r.position_error:.3f} m (truth to goal), belief error {r.belief_error:.3f} m")
         print(f"  path length {r.path_length:.2f} m (plan {r.plan_length:.2f} m), recoveries {r.recoveries}")
-    return 0 if report.status == "SUCCEEDED" else 1
+    return 0 if report.status == GoalStatus.SUCCEEDED.name else 1
 
 
 def cmd_script(args: argparse.Namespace) -> int:
@@ -80,7 +81,7 @@ def cmd_script(args: argparse.Namespace) -> int:
     try:
         scenario = load_scenario(args.scenario)
         if args.frame:
-            from core.session.session import FramePolicy
+            from core.session.policy import FramePolicy
 
             FramePolicy(args.frame)  # validates the name before anything starts
     except (ScenarioError, ValueError) as exc:

@@ -16,6 +16,7 @@ from textual.css.query import NoMatches
 from textual.widgets import Footer
 
 from core.language.types import Frame
+from core.nav.navigator import IDLE
 from core.recording.recorder import RecordingError
 from core.recording.replay import Replay, ReplayCursor
 from core.world import WorldError, load_world
@@ -172,7 +173,7 @@ class ReplayApp(App):
             world=self.world.name,
             t=self.t,
             rtf=self.speed if self.playing else 0.0,
-            nav=nav.get("status", "IDLE"),
+            nav=nav.get("status", IDLE),
             distance=nav.get("distance_remaining", 0.0) or 0.0,
             eta=nav.get("eta", 0.0) or 0.0,
             backend=self.replay.metadata.get("language_backend", "?"),

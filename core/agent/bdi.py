@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal
 
 from core.language.types import Decision, Frame
+from core.nav.navigator import ACTIVE_STATUSES, IDLE
 from core.world import World
 
 CATEGORIES = ("identity", "capability", "position", "locations", "navigation", "user_intent")
@@ -185,7 +186,7 @@ class Agent:
         b.tell(Belief("capability", "chat", {"frames": "intentional, teleological, mechanistic"}, 1.0, "configuration"))
         for wp in world.waypoints:
             b.tell(Belief("locations", wp.id, {"name": wp.name, "x": wp.pose.x, "y": wp.pose.y}, 1.0, "configuration"))
-        b.tell(Belief("navigation", "status", {"status": "IDLE", "target": None}, 1.0, "navigation"))
+        b.tell(Belief("navigation", "status", {"status": IDLE, "target": None}, 1.0, "navigation"))
 
     # ---- perception -----------------------------------------------------
     def perceive(self, percept: Percept) -> None:
@@ -264,9 +265,9 @@ class Agent:
             pose = self.beliefs.get("position", "pose")
             wp = self.world.waypoint(d.target)
             here = pose is not None and math.hypot(pose.content["x"] - wp.pose.x, pose.content["y"] - wp.pose.y) < 0.3
-            if current == d.target and status.get("status") in ("ACCEPTED", "EXECUTING"):
+            if current == d.target and status.get("status") in ACTIVE_STATUSES:
                 return [Action("say", situation="move_same", decision=d)]
-            if here and status.get("status") not in ("ACCEPTED", "EXECUTING"):
+            if here and status.get("status") not in ACTIVE_STATUSES:
                 return [Action("say", situation="move_same", decision=d)]
             self._drop_user_desires()
             self.desires.append(Desire(f"reach_{d.target}", f"at({d.target})", 1, "user_command"))

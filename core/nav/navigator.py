@@ -43,6 +43,12 @@ class GoalStatus(IntEnum):
         return self in (GoalStatus.SUCCEEDED, GoalStatus.CANCELED, GoalStatus.ABORTED)
 
 
+# The navigation status shown and believed when there is no goal at all (not an action_msgs value).
+IDLE = "IDLE"
+# The statuses of a goal on its way: the robot is (about to be) driving to it.
+ACTIVE_STATUSES = (GoalStatus.ACCEPTED.name, GoalStatus.EXECUTING.name)
+
+
 @dataclass(frozen=True)
 class NavFeedback:
     """NavigateToPose feedback."""

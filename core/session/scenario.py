@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from core.language.types import Frame
+from core.session.policy import DRAW_WORDS
 
 STEP_KINDS = ("say", "wait", "until", "frame")
 UNTIL_CONDITIONS = ("arrived",)
@@ -137,7 +138,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
 def _check_frame(value: Any, place: str, fail) -> None:
     if not isinstance(value, str):
         fail(place, f"expected a frame name, got {value!r}")
-    if place == "frame" and value.strip().lower() in ("draw", "random", "counterbalance"):
+    if place == "frame" and value.strip().lower() in DRAW_WORDS:
         return  # drawn per session from the seed
     try:
         Frame.parse(value)

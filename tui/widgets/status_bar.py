@@ -5,6 +5,8 @@ from __future__ import annotations
 from rich.text import Text
 from textual.widgets import Static
 
+from core.nav.navigator import IDLE
+
 
 class StatusBar(Static):
     DEFAULT_CSS = """
@@ -29,7 +31,7 @@ class StatusBar(Static):
             if recording
             else Text(" not recording ", style="dim")
         )
-        nav_text = nav if nav in ("IDLE",) else f"{nav} {distance:.2f} m, ETA {eta:.0f} s"
+        nav_text = nav if nav == IDLE else f"{nav} {distance:.2f} m, ETA {eta:.0f} s"
         if "(" in backend and "/" in backend:  # "embedded (/long/path/model.gguf)": the file name is enough
             name, _, model = backend.partition(" (")
             backend = f"{name} ({model.rstrip(')').rsplit('/', 1)[-1]})"

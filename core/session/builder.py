@@ -1,0 +1,170 @@
+"""The composition root: every session — the app's, a scripted run's, a benchmark's, a study's — is built here.
+
+:func:`build_session` takes a :class:`SessionConfig` (and, optionally, a language backend
+built by the caller) and wires the world, the robot, the language backend, the frame policy
+and the recorder into a :class:`~core.session.session.Session`. A recording's metadata is
+made in one place, :func:`recording_metadata`, from the session's own backend, whether the
+recording starts with the session or later (:func:`start_recording`).
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from dataclasses import dataclass
+from datetime import datetime
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+
+from core.language.backends import make_backend
+from core.language.interfaces import LanguageBackend
+from core.language.types import Frame
+from core.recording.interfaces import SessionRecorder
+from core.session.cycle import SessionCore
+from core.session.policy import FramePolicy
+from core.session.session import Session
+from core.world import load_world
+
+FAST_TIMEOUT = 60.0  # s a model call may take in a fast scripted run
+FRAMES = ",".join(f.value for f in Frame)
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """What a session is made of; the defaults are the app's."""
+
+    world: str = "bookstore"
+    seed: int = 0
+    frame: str = "intentional"  # a frame's name (aliases ok), or "draw": drawn from the seed
+    llm: str = "auto"  # the language backend's spec (core.language.backends), when none is passed in
+    record_to: Path | None = None  # the recording's file; None records nothing
+    transcript: Path | None = None  # a JSONL copy of the transcript
+    scenario: str = ""  # the scripted scenario's name, for the recording's metadata
+    realtime: bool = True  # paced to the wall clock; False: as fast as possible
+    speed: float = 1.0  # times real time, when paced
+    paused: bool = False  # start with the sim held (the app's snapshot tests)
+    # A fast scripted run waits for the model anyway: its calls get FAST_TIMEOUT and a cold
+    # prompt is waited for rather than answered by the rules.
+    wait_for_model: bool = False
+
+
+def build_session(config: SessionConfig, backend: LanguageBackend | None = None) -> Session:
+    """The session of ``config``, ready to start (or to tick through ``.core``).
+
+    ``backend`` is the language backend to use (built from ``config.llm`` when None); the
+    session owns it from here and closes it. Raises WorldError, BackendError or ValueError
+    (an unknown frame) with a message for the user.
+    """
+    world = load_world(config.world)
+    policy = FramePolicy(config.frame, config.seed)
+    if backend is None:
+        timeouts = {"decision_timeout": FAST_TIMEOUT, "narration_timeout": FAST_TIMEOUT}
+        backend = make_backend(config.llm, **(timeouts if config.wait_for_model else {}))
+    if config.wait_for_model:
+        _wait_for_cold_prompts(backend)
+    recorder = None
+    if config.record_to is not None:
+        meta = recording_metadata(
+            world.name, config.seed, policy.initial, policy.mode, backend, scenario=config.scenario
+        )
+        recorder = _open_recorder(Path(config.record_to), meta)
+    core = SessionCore(
+        world,
+        backend,
+        seed=config.seed,
+        frame=config.frame,
+        recorder=recorder,
+        transcript=config.transcript,
+    )
+    session = Session(core, realtime=config.realtime, speed=config.speed)
+    session.paused = config.paused
+    if config.wait_for_model:
+        session.decision_timeout = session.narration_timeout = FAST_TIMEOUT + 5
+    return session
+
+
+def build_core(
+    world: str,
+    *,
+    seed: int,
+    frame: str,
+    backend: LanguageBackend,
+    out: str | Path | None = None,
+    transcript: str | Path | None = None,
+    scenario: str = "",
+) -> SessionCore:
+    """The core of :func:`build_session` alone, for code that ticks it itself (tests, benchmarks)."""
+    config = SessionConfig(
+        world,
+        seed,
+        frame,
+        record_to=Path(out) if out is not None else None,
+        transcript=Path(transcript) if transcript is not None else None,
+        scenario=scenario,
+    )
+    return build_session(config, backend).core
+
+
+def recording_metadata(
+    world: str, seed: int, frame: Frame, policy: str, backend: LanguageBackend, scenario: str = ""
+) -> dict[str, str]:
+    """The recording's metadata record: what a study needs to reproduce the session.
+
+    ``frame`` is the frame the recording starts in and ``policy`` how the session's frame was
+    chosen (fixed or drawn); the language backend, its model and the model's sha256 are the
+    session's own.
+    """
+    return {
+        "world": world,
+        "seed": str(seed),
+        "frame": frame.value,
+        "frame_policy": policy,
+        "frames": FRAMES,
+        "language_backend": backend.name,
+        "language_model": backend.model,
+        "language_model_sha256": backend.model_hash,
+        "scenario": scenario,
+        "mentalist_version": _version("mentalist"),
+        "pybullet_version": _version("pybullet"),
+        "mcap_version": _version("mcap"),
+        "python_version": platform.python_version(),
+        "created_unix": f"{time.time():.0f}",
+    }
+
+
+def start_recording(core: SessionCore, path: Path, scenario: str = "") -> None:
+    """Start recording a running session to ``path``, with the metadata its own backend gives."""
+    meta = recording_metadata(core.world.name, core.seed, core.frame, core.policy.mode, core.language, scenario)
+    core.attach_recorder(_open_recorder(path, meta))
+
+
+def recording_path(directory: Path, world: str) -> Path:
+    """A new timestamped file name in ``directory``; never one that exists (two recordings in one second)."""
+    stem = f"session-{datetime.now():%Y%m%d-%H%M%S}-{world}"
+    path, n = directory / f"{stem}.mcap", 2
+    while path.exists():
+        path, n = directory / f"{stem}-{n}.mcap", n + 1
+    return path
+
+
+def _open_recorder(path: Path, metadata: dict[str, str]) -> SessionRecorder:
+    from core.recording.recorder import Recorder
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return Recorder(path, metadata)
+
+
+def _wait_for_cold_prompts(backend: LanguageBackend) -> None:
+    # LanguageBackend.wait_cold is declared; until core.language.backends.Backend implements it
+    # (the language split), each layer that has the setting is given it. TODO(merge): replace
+    # this with `backend.wait_cold = True`.
+    for layer in (backend.interpreter, backend.narrator):
+        if hasattr(layer, "wait_cold"):
+            layer.wait_cold = True  # type: ignore[attr-defined]
+
+
+def _version(pkg: str) -> str:
+    try:
+        return importlib_metadata.version(pkg)
+    except importlib_metadata.PackageNotFoundError:
+        return "not installed"
