@@ -35,11 +35,11 @@ async def _drive_and_type(llm: str, seconds: float) -> dict[str, float]:
             await pilot.press("enter")
             await pilot.pause(0.5)
             plan = app.query_one(PlanView)
-            redraws0, cpu0, wall0, sim0 = plan.redraws, _cpu(), time.monotonic(), app.session.core.time
+            redraws0, cpu0, wall0, sim0 = plan.redraws, _cpu(), time.monotonic(), app.session.view.time
             await asyncio.sleep(seconds)
             redraw_rate = (plan.redraws - redraws0) / (time.monotonic() - wall0)
             cpu_share = (_cpu() - cpu0) / (time.monotonic() - wall0)
-            rtf = (app.session.core.time - sim0) / (time.monotonic() - wall0)
+            rtf = (app.session.view.time - sim0) / (time.monotonic() - wall0)
             # Keystroke to echo while the robot drives and (with a model) a narration streams.
             inp.value = "What is your state?"
             await pilot.press("enter")
