@@ -14,7 +14,8 @@ from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 from typing import Any, Literal
 
-from core.nav.status import GoalStatus
+# A snapshot's navigation status is the goal's GoalStatus by name, or IDLE when there is no goal.
+from core.nav.status import IDLE
 
 
 class Frame(StrEnum):
@@ -98,12 +99,6 @@ class TargetState:
     x: float
     y: float
     yaw: float
-
-
-# A snapshot's navigation status is the goal's GoalStatus by name, or IDLE when there is no goal.
-IDLE = "IDLE"
-ACTIVE_STATUSES = frozenset({GoalStatus.ACCEPTED.name, GoalStatus.EXECUTING.name})  # a goal being pursued
-SUCCEEDED = GoalStatus.SUCCEEDED.name
 
 
 @dataclass(frozen=True)

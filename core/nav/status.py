@@ -24,3 +24,10 @@ class GoalStatus(IntEnum):
     @property
     def terminal(self) -> bool:
         return self in (GoalStatus.SUCCEEDED, GoalStatus.CANCELED, GoalStatus.ABORTED)
+
+
+# The navigation status shown and believed when there is no goal at all (not an action_msgs value).
+IDLE = "IDLE"
+# The statuses of a goal on its way, by name: the robot is (about to be) driving to it.
+ACTIVE_STATUSES = frozenset({GoalStatus.ACCEPTED.name, GoalStatus.EXECUTING.name})
+SUCCEEDED = GoalStatus.SUCCEEDED.name

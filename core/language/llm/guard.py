@@ -21,7 +21,8 @@ from functools import cache
 from core.language.audit import audit_utterance
 from core.language.llm.prompts import llm_settings, narrator_prompt
 from core.language.rules.narrator import format_number, snapshot_fields
-from core.language.types import ACTIVE_STATUSES, SUCCEEDED, Decision, Frame, Snapshot
+from core.language.types import Decision, Frame, Snapshot
+from core.nav.status import ACTIVE_STATUSES, SUCCEEDED
 
 MAX_LINE_CHARS = 320  # a line (of two sentences) longer than this is refused; the input limit is MAX_INPUT_CHARS
 MIN_WORDS = 3

@@ -29,7 +29,8 @@ from core.language.llm.prompts import (
 )
 from core.language.notices import Notices
 from core.language.rules.narrator import RulesNarrator, snapshot_fields
-from core.language.types import ACTIVE_STATUSES, Decision, Frame, Snapshot, Utterance
+from core.language.types import Decision, Frame, Snapshot, Utterance
+from core.nav.status import ACTIVE_STATUSES
 
 CANCELED = "canceled"  # the reason recorded for a narration a new command superseded
 NARRATE = "narrate"  # the engine job tag of a narration: one engine may serve both layers
