@@ -24,7 +24,6 @@ from unittest import mock
 
 from bench.run import Figure, figure
 from core.language.types import Decision, Frame, NavState, PoseState, Snapshot, TargetState
-from core.nav.navigator import GoalStatus
 from core.world import World, load_world
 
 EVAL_COMMANDS = Path("/work/shared/eval/commands.toml")
@@ -131,7 +130,7 @@ def sample_snapshots(world: World) -> list[tuple[Snapshot, Snapshot]]:
             confidence=rng.uniform(0.8, 0.99),
             position_source="odometry",
             target=target,
-            nav=NavState(GoalStatus.EXECUTING.name, dist, dist / 0.22, rng.uniform(1, 10)),
+            nav=NavState("EXECUTING", dist, dist / 0.22, rng.uniform(1, 10)),
             cmd_vel_linear=rng.uniform(0.1, 0.26),
             cmd_vel_angular=rng.uniform(-0.6, 0.6),
             places=places,
@@ -143,7 +142,7 @@ def sample_snapshots(world: World) -> list[tuple[Snapshot, Snapshot]]:
             confidence=rng.uniform(0.8, 0.99),
             position_source="odometry",
             target=target,
-            nav=NavState(GoalStatus.SUCCEEDED.name, 0.0, 0.0, dist / 0.22),
+            nav=NavState("SUCCEEDED", 0.0, 0.0, dist / 0.22),
             cmd_vel_linear=0.0,
             cmd_vel_angular=0.0,
             places=places,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from core.language.backends import make_backend
-from core.nav.navigator import IDLE
+from core.nav.status import IDLE
 from core.recording.recorder import inspect
 from core.session.builder import FAST_TIMEOUT, SessionConfig, build_session, recording_path, start_recording
 from core.session.policy import FramePolicy

@@ -47,7 +47,7 @@ def cmd_worlds(args: argparse.Namespace) -> int:
 
 def cmd_goto(args: argparse.Namespace) -> int:
     from core.nav.drive import drive_to
-    from core.nav.navigator import GoalStatus
+    from core.nav.status import GoalStatus
 
     world = _world(args.world)
     if args.waypoint not in world.waypoint_ids:

@@ -16,7 +16,7 @@ from textual.css.query import NoMatches
 from textual.widgets import Footer
 
 from core.language.types import Frame
-from core.nav.navigator import IDLE
+from core.nav.status import IDLE
 from core.recording.recorder import RecordingError
 from core.recording.replay import Replay, ReplayCursor
 from core.world import WorldError, load_world

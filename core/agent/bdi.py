@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal
 
 from core.language.types import Decision, Frame
-from core.nav.navigator import ACTIVE_STATUSES, IDLE
+from core.nav.status import ACTIVE_STATUSES, IDLE
 from core.world import World
 
 CATEGORIES = ("identity", "capability", "position", "locations", "navigation", "user_intent")

@@ -15,7 +15,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from enum import IntEnum
 
 import numpy as np
 
@@ -23,30 +22,9 @@ from core.geometry import wrap_angle
 from core.nav.controller import ControlOutput, RegulatedPurePursuit, RPPParams
 from core.nav.costmap import INSCRIBED, Costmap
 from core.nav.planner import GridPlanner, Plan, PlanningError
+from core.nav.status import GoalStatus
 from core.sim.simulator import MAX_LINEAR
 from core.world import Pose2D
-
-
-class GoalStatus(IntEnum):
-    """action_msgs/msg/GoalStatus values."""
-
-    UNKNOWN = 0
-    ACCEPTED = 1
-    EXECUTING = 2
-    CANCELING = 3
-    SUCCEEDED = 4
-    CANCELED = 5
-    ABORTED = 6
-
-    @property
-    def terminal(self) -> bool:
-        return self in (GoalStatus.SUCCEEDED, GoalStatus.CANCELED, GoalStatus.ABORTED)
-
-
-# The navigation status shown and believed when there is no goal at all (not an action_msgs value).
-IDLE = "IDLE"
-# The statuses of a goal on its way: the robot is (about to be) driving to it.
-ACTIVE_STATUSES = (GoalStatus.ACCEPTED.name, GoalStatus.EXECUTING.name)
 
 
 @dataclass(frozen=True)

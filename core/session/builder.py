@@ -155,12 +155,9 @@ def _open_recorder(path: Path, metadata: dict[str, str]) -> SessionRecorder:
 
 
 def _wait_for_cold_prompts(backend: LanguageBackend) -> None:
-    # LanguageBackend.wait_cold is declared; until core.language.backends.Backend implements it
-    # (the language split), each layer that has the setting is given it. TODO(merge): replace
-    # this with `backend.wait_cold = True`.
-    for layer in (backend.interpreter, backend.narrator):
-        if hasattr(layer, "wait_cold"):
-            layer.wait_cold = True  # type: ignore[attr-defined]
+    # Both layers declare wait_cold (the rules' ignore it: they have no prompt to wait for).
+    backend.interpreter.wait_cold = True
+    backend.narrator.wait_cold = True
 
 
 def _version(pkg: str) -> str:

@@ -20,8 +20,9 @@ from typing import Any
 from core.agent.bdi import Action, Agent, Event
 from core.language.interfaces import LanguageBackend
 from core.language.types import Decision, Frame, Snapshot, Utterance, narration_rng
-from core.nav.navigator import GoalStatus, NavEvent
+from core.nav.navigator import NavEvent
 from core.nav.robot import Robot, RobotConfig
+from core.nav.status import GoalStatus
 from core.recording.interfaces import SessionRecorder
 from core.session.events import NarrationRequest, SessionEvent, robot_line
 from core.session.policy import FramePolicy

@@ -10,8 +10,9 @@ import math
 
 from core.agent.bdi import Event, Percept
 from core.language.types import NavState, PoseState, Snapshot, TargetState
-from core.nav.navigator import IDLE, NavEvent, Navigator
+from core.nav.navigator import NavEvent, Navigator
 from core.nav.robot import Robot
+from core.nav.status import IDLE
 from core.world import World
 
 CONFIDENCE_RADIUS = 0.05  # m: confidence = P(the true position is within this of the belief)

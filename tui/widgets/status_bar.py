@@ -5,7 +5,7 @@ from __future__ import annotations
 from rich.text import Text
 from textual.widgets import Static
 
-from core.nav.navigator import IDLE
+from core.nav.status import IDLE
 
 
 class StatusBar(Static):
