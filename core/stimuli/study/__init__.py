@@ -1,0 +1,9 @@
+"""Studies: a study file becomes a complete, counterbalanced, audited stimulus set.
+
+Takes a study file (``studies/*.toml``: tasks, frames, views, design, backend); gives one
+folder per task with its videos, its words in every frame and subtitles, the lists
+(``lists.csv``), a preview page and a manifest of every file's sha256. Modules: ``design``
+(the file), ``lists`` (counterbalancing), ``items`` (the content-addressed graph), ``jobs``
+(the work of one item), ``build`` (the driver, local pool), ``ray_pool`` (Ray), ``assemble``,
+``preview`` and ``check``.
+"""

@@ -1,0 +1,244 @@
+"""``mentalist stimuli build``: a study file becomes a complete, audited, counterbalanced stimulus set.
+
+The driver walks the item graph (:mod:`core.stimuli.study.items`): each task is simulated once,
+then narrated in every frame and rendered in every view; nodes already built are skipped. The
+jobs (:mod:`core.stimuli.study.jobs`) run in a local process pool or on a Ray cluster
+(:mod:`core.stimuli.study.ray_pool`) and hand back bytes; only this process writes the build
+folder. Then every robot line is audited, and the items' descriptions, ``lists.csv``,
+``index.html`` and ``manifest.json`` are written (each only when its bytes change).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from core.stimuli.study import jobs
+from core.stimuli.study.design import Study, check_llm
+from core.stimuli.study.items import (
+    BUILD_DIR,
+    ModelIdentity,
+    Node,
+    is_built,
+    model_identity,
+    node_key,
+    stamp,
+    stamp_info,
+    write_atomic,
+)
+
+STAGES = ("simulate", "narrate", "render", "audit")
+Progress = Callable[[str, int, int], None]  # (stage, done, total)
+
+
+class BuildError(Exception):
+    """A job failed or the output cannot be written; the message says which and why."""
+
+
+class AuditError(BuildError):
+    """Robot lines that are off-frame or say numbers their state does not hold; one per line."""
+
+    def __init__(self, failures: list[str]) -> None:
+        super().__init__(f"{len(failures)} robot line(s) failed the audit:\n" + "\n".join(failures))
+        self.failures = failures
+
+
+class LocalPool:
+    """Jobs in worker processes (spawned: no PyBullet client or model thread is forked)."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = max(1, int(workers))
+        self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
+
+    def submit(self, node: Node, behaviour: dict[str, Any] | None) -> cf.Future:
+        if node.stage == "simulate":
+            return self._pool.submit(jobs.simulate, **node.args)
+        fn = jobs.narrate if node.stage == "narrate" else jobs.render
+        return self._pool.submit(fn, behaviour, **node.args)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def sim_node(study: Study, task: Any, model: ModelIdentity) -> Node:
+    """The node that simulates ``task``."""
+    spec = task.spec()
+    frame = study.frames[0]
+    key = node_key("simulate", task=spec, model=model.to_dict(), frame=frame)
+    outputs = {n: f"{BUILD_DIR}/sim/{task.id}/{n}" for n in ("behaviour.json", "recording.mcap")}
+    return Node(f"simulate {task.id}", "simulate", task.id, key, outputs, {"spec": spec, "llm": study.llm, "frame": frame})
+
+
+def task_nodes(study: Study, task_id: str, behaviour_sha: str, model: ModelIdentity) -> list[Node]:
+    """The nodes made from one task's behaviour: its videos first (the longest jobs), then its words."""
+    nodes = []
+    for what in [*(v for v in ("front", "plan") if v in study.views), "trajectory"]:
+        name = jobs.RENDER_FILES[what]
+        key = node_key("render", behaviour=behaviour_sha, what=what, fps=study.fps, size=list(study.size))
+        args = {"what": what, "fps": study.fps, "size": study.size}
+        nodes.append(Node(f"render {task_id}/{what}", "render", task_id, key, {name: f"{task_id}/{name}"}, args))
+    for frame in study.frames:
+        key = node_key("narrate", behaviour=behaviour_sha, frame=frame, model=model.to_dict())
+        outputs = {n: f"{task_id}/{frame}/{n}" for n in ("transcript.jsonl", "subtitles.vtt", "subtitles.srt")}
+        args = {"frame": frame, "llm": study.llm}
+        nodes.append(Node(f"narrate {task_id}/{frame}", "narrate", task_id, key, outputs, args))
+    return nodes
+
+
+def _render_input(behaviour: dict[str, Any]) -> dict[str, Any]:
+    """What a render needs (the chat and the transitions stay behind)."""
+    return {k: behaviour[k] for k in ("world", "seed", "end", "poses", "plans", "events")}
+
+
+def build(
+    study: Study,
+    out: str | Path,
+    *,
+    workers: int = 2,
+    ray: str | None = None,
+    llm: str | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Build ``study`` into ``out`` (see the module doc); returns the summary.
+
+    ``workers`` processes run the jobs (with ``ray``, the CPUs of a local cluster); ``ray`` is
+    ``local`` or a cluster address; ``llm`` overrides the study's backend.
+
+    Raises:
+        AuditError: a robot line failed the audit (the items stay; no manifest is written).
+        BuildError: a job failed or the folder cannot be written.
+    """
+    from core.stimuli.study.assemble import assemble
+    from core.stimuli.study.check import audit_items
+
+    t_start = time.perf_counter()
+    out = Path(out)
+    if llm is not None:
+        study = replace(study, llm=check_llm(llm, Path.cwd(), "--llm", "--llm"))
+    model = model_identity(study.llm)
+    n_tasks = len(study.tasks)
+    n_renders = len(study.views) + 1
+    totals = {
+        "simulate": n_tasks,
+        "narrate": n_tasks * len(study.frames),
+        "render": n_tasks * n_renders,
+        "audit": n_tasks * len(study.frames),
+    }
+    done = dict.fromkeys(STAGES, 0)
+    counts = {"built": dict.fromkeys(STAGES[:3], 0), "skipped": dict.fromkeys(STAGES[:3], 0)}
+    stage_s = dict.fromkeys(STAGES, 0.0)
+    log: list[dict[str, Any]] = []
+
+    def tick(stage: str, k: int = 1) -> None:
+        done[stage] += k
+        if progress is not None:
+            progress(stage, done[stage], totals[stage])
+
+    for stage in STAGES:
+        tick(stage, 0)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BuildError(f"{out}: cannot create the output folder: {exc}") from exc
+
+    behaviours: dict[str, dict[str, Any]] = {}
+    sims = {t.id: sim_node(study, t, model) for t in study.tasks}
+    task_ids = [t.id for t in study.tasks]
+    pending: dict[cf.Future, Node] = {}
+    pool: Any = None
+
+    def executor() -> Any:
+        nonlocal pool
+        if pool is None:
+            if ray:
+                from core.stimuli.study.ray_pool import RayPool
+
+                pool = RayPool(ray, workers, study.llm)
+            else:
+                pool = LocalPool(workers)
+        return pool
+
+    def behaviour_ready(task_id: str) -> None:
+        node = sims[task_id]
+        path = out / node.outputs["behaviour.json"]
+        behaviours[task_id] = behaviour = json.loads(path.read_text(encoding="utf-8"))
+        from core.stimuli.renarrate import sha256_file
+
+        for child in task_nodes(study, task_id, sha256_file(path), model):
+            if is_built(out, child):
+                counts["skipped"][child.stage] += 1
+                tick(child.stage)
+            else:
+                data = _render_input(behaviour) if child.stage == "render" else behaviour
+                pending[executor().submit(child, data)] = child
+
+    try:
+        for task_id in task_ids:
+            node = sims[task_id]
+            if is_built(out, node):
+                counts["skipped"]["simulate"] += 1
+                tick("simulate")
+                behaviour_ready(task_id)
+            else:
+                pending[executor().submit(node, None)] = node
+        while pending:
+            finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+            for future in finished:
+                node = pending.pop(future)
+                try:
+                    result = future.result()
+                except Exception as exc:
+                    raise BuildError(f"{node.name}: the job failed: {type(exc).__name__}: {exc}") from exc
+                try:
+                    for name, data in result["files"].items():
+                        write_atomic(out / node.outputs[name], data)
+                    stamp(out, node, result["info"])
+                except OSError as exc:
+                    raise BuildError(f"{out}: cannot write {node.name}'s files: {exc}") from exc
+                counts["built"][node.stage] += 1
+                stage_s[node.stage] += float(result["log"].get("wall_s", 0.0))
+                log.append({"node": node.name, "key": node.key, **result["log"]})
+                tick(node.stage)
+                if node.stage == "simulate":
+                    behaviour_ready(node.task)
+    finally:
+        for future in pending:
+            future.cancel()
+        if pool is not None:
+            pool.close()
+
+    t_audit = time.perf_counter()
+    failures = audit_items(out, study, lambda: tick("audit"))
+    stage_s["audit"] = time.perf_counter() - t_audit
+    wall = time.perf_counter() - t_start
+    if log or failures:  # a build that did nothing writes nothing, not even its log
+        entry = {"wall_s": wall, "workers": workers, "ray": ray, "stage_s": stage_s, "nodes": log}
+        with open(out / BUILD_DIR / "log.jsonl", "a", encoding="utf-8") as f:
+            f.write(json.dumps({**entry, "audit_failures": failures}) + "\n")
+    if failures:
+        raise AuditError(failures)
+    sim_info = {t: stamp_info(out, sims[t]) for t in task_ids}
+    narrate_info = {
+        (t, f): stamp_info(out, Node(f"narrate {t}/{f}", "narrate", t, "", {})) for t in task_ids for f in study.frames
+    }
+    ends = {t: float(behaviours[t]["end"]) for t in task_ids}
+    summary = assemble(out, study, model, sim_info, narrate_info, ends)
+    return {
+        **summary,
+        "out": str(out),
+        "built": counts["built"],
+        "skipped": counts["skipped"],
+        "wall_s": time.perf_counter() - t_start,
+        "stage_job_s": stage_s,
+        "workers": workers,
+        "ray": ray,
+    }
+
+
+__all__ = ["STAGES", "AuditError", "BuildError", "LocalPool", "build", "sim_node", "task_nodes"]

@@ -1,0 +1,266 @@
+"""The work of one item, as pure functions: inputs in, file bytes out.
+
+Each job returns ``{"files": {name: bytes}, "info": {...}, "log": {...}}``; it writes nothing
+where the build can see it (the driver writes the files, so a job may run in this process, a
+pool worker or a Ray worker on another machine). ``info`` is deterministic and may go into
+item files; ``log`` holds wall-clock figures (times, model latencies) for the build log only.
+
+* :func:`simulate` plays a task's scripted session once, with the study's backend making the
+  decisions and narrating, and returns its behaviour (``behaviour.json``) and its recording.
+* :func:`narrate` re-narrates that behaviour's chat in one frame with the study's backend
+  (:func:`core.stimuli.renarrate.renarrate_lines`): the transcript and its subtitles.
+* :func:`render` draws one view's video (``plan``, ``front``) or the trajectory figure.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+BEHAVIOUR_TOPICS = {"/ground_truth", "/plan", "/chat", "/events", "/bdi/transition"}
+WALL_CLOCK_FIELDS = ("latency",)  # per-line fields measured in wall-clock time: build log only
+FRONT_SCALE = 0.5  # the front camera renders at half size, upscaled (TinyRenderer's cost grows with pixels)
+RENDERS = ("plan", "front", "trajectory")
+RENDER_FILES = {"plan": "plan_view.mp4", "front": "front_view.mp4", "trajectory": "trajectory.png"}
+_BACKENDS: dict[str, Any] = {}  # one backend per model spec and process: a model loads once
+
+
+def dumps(data: Any) -> bytes:
+    """The JSON bytes every job writes (stable: the same data gives the same bytes)."""
+    return (json.dumps(data, ensure_ascii=False, allow_nan=False, indent=1) + "\n").encode()
+
+
+def jsonl(lines: list[dict[str, Any]]) -> bytes:
+    """JSON lines, one per chat line."""
+    return "".join(json.dumps(line, ensure_ascii=False, allow_nan=False) + "\n" for line in lines).encode()
+
+
+def _yaw(q: Any) -> float:
+    return math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+
+
+def _split_wall_clock(line: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    kept = {k: v for k, v in line.items() if k not in WALL_CLOCK_FIELDS}
+    return kept, {k: line[k] for k in WALL_CLOCK_FIELDS if k in line}
+
+
+def read_behaviour(recording: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """A recording's behaviour (poses, plans, chat, events, transitions) and its lines' latencies."""
+    from core.recording.recorder import read_messages, read_metadata
+
+    meta = {k: v for k, v in read_metadata(recording).items() if k != "created_unix"}
+    poses: list[list[float]] = []
+    plans: list[list[Any]] = []
+    chat: list[dict[str, Any]] = []
+    events: list[dict[str, Any]] = []
+    transitions: list[dict[str, Any]] = []
+    latencies: list[dict[str, Any]] = []
+    end = 0.0
+    for m in read_messages(recording, topics=BEHAVIOUR_TOPICS):
+        end = max(end, m.t)
+        if m.topic == "/ground_truth":
+            p = m.msg.pose.pose
+            poses.append([m.t, p.position.x, p.position.y, _yaw(p.orientation)])
+        elif m.topic == "/plan":
+            plans.append([m.t, [[q.pose.position.x, q.pose.position.y] for q in m.msg.poses]])
+        elif m.payload is not None and m.topic == "/chat":
+            line, wall = _split_wall_clock(m.payload)
+            chat.append(line)
+            if wall:
+                latencies.append({"t": line.get("t"), **wall})
+        elif m.payload is not None:
+            (events if m.topic == "/events" else transitions).append(m.payload)
+    behaviour = {
+        "world": meta.get("world", ""),
+        "seed": int(meta.get("seed", "0") or 0),
+        "end": end,
+        "metadata": meta,
+        "poses": poses,
+        "plans": plans,
+        "chat": chat,
+        "events": events,
+        "transitions": transitions,
+    }
+    return behaviour, latencies
+
+
+def scenario_of(spec: dict[str, Any]) -> Any:
+    """The scenario a task spec (:meth:`StudyTask.spec`) describes."""
+    from core.session.scenario import parse_scenario
+
+    steps = [{s["kind"]: s["value"], "timeout": s["timeout"]} for s in spec["steps"]]
+    data = {"name": spec["id"], "world": spec["world"], "seed": spec["seed"], "steps": steps}
+    return parse_scenario(data, f"task {spec['id']}")
+
+
+def simulate(spec: dict[str, Any], llm: str, frame: str) -> dict[str, Any]:
+    """Play the task's session once (fast, reproducible: the sim waits for the model)."""
+    from core.session.script import run_script
+
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="mentalist-study-sim-") as tmp:
+        rec = Path(tmp) / "recording.mcap"
+        result = run_script(scenario_of(spec), frame=frame, seed=spec["seed"], llm=llm, fast=True, out=rec)
+        if result.recording_error:
+            raise RuntimeError(f"task {spec['id']}: the recording failed: {result.recording_error}")
+        behaviour, latencies = read_behaviour(rec)
+        recording = rec.read_bytes()
+    info = {
+        "sim_time": round(result.sim_time, 6),
+        "timeouts": result.timeouts,
+        "user_lines": sum(1 for line in behaviour["chat"] if line.get("role") == "user"),
+        "robot_lines": sum(1 for line in behaviour["chat"] if line.get("role") == "robot"),
+    }
+    log = {"wall_s": time.perf_counter() - t0, "backend": result.backend, "latencies": latencies}
+    return {"files": {"behaviour.json": dumps(behaviour), "recording.mcap": recording}, "info": info, "log": log}
+
+
+def study_backend(llm: str) -> Any:
+    """This process's backend for ``llm``, built once (a model is loaded once per process)."""
+    if llm not in _BACKENDS:
+        from core.language.backends import make_backend
+        from core.session.script import FAST_TIMEOUT
+
+        # A build has no participant waiting: let every line take the time a cold prompt needs
+        # rather than fall back to the rules on a wall-clock timeout (which would not reproduce).
+        backend = make_backend(llm, decision_timeout=FAST_TIMEOUT, narration_timeout=FAST_TIMEOUT)
+        for layer in (backend.interpreter, backend.narrator):
+            if hasattr(layer, "wait_cold"):
+                layer.wait_cold = True
+        _BACKENDS[llm] = backend
+    return _BACKENDS[llm]
+
+
+def narrate(behaviour: dict[str, Any], frame: str, llm: str, narrator: Any = None) -> dict[str, Any]:
+    """The task's whole chat in ``frame``, every robot line regenerated by the study's backend."""
+    from core.stimuli.export import cues, srt, vtt
+    from core.stimuli.renarrate import renarrate_lines
+
+    t0 = time.perf_counter()
+    narrator = narrator if narrator is not None else study_backend(llm).narrator
+    lines, problems = renarrate_lines(
+        behaviour["chat"], frame, narrator, behaviour["seed"], behaviour.get("transitions", ())
+    )
+    kept, latencies = [], []
+    for line in lines:
+        line, wall = _split_wall_clock(line)
+        kept.append(line)
+        if wall and line.get("role") == "robot":
+            latencies.append({"t": line.get("t"), **wall})
+    cue_list = cues(kept, 0.0)  # the videos start at the session's start
+    files = {
+        "transcript.jsonl": jsonl(kept),
+        "subtitles.vtt": vtt(cue_list).encode(),
+        "subtitles.srt": srt(cue_list).encode(),
+    }
+    sources: dict[str, int] = {}
+    for line in kept:
+        if line.get("role") == "robot":
+            sources[str(line.get("source"))] = sources.get(str(line.get("source")), 0) + 1
+    info = {"robot_lines": sum(sources.values()), "sources": sources, "problems": problems}
+    return {"files": files, "info": info, "log": {"wall_s": time.perf_counter() - t0, "latencies": latencies}}
+
+
+def _targets(events: list[dict[str, Any]]) -> list[tuple[float, float, str | None]]:
+    """(start, end, waypoint id) of every goal, from its acceptance to its end."""
+    out: list[tuple[float, float, str | None]] = []
+    open_goals: dict[Any, tuple[float, str | None]] = {}
+    for ev in events:
+        kind, payload, t = ev.get("type"), ev.get("payload") or {}, float(ev.get("t", 0.0))
+        gid = payload.get("goal_id")
+        if kind == "goal_accepted" and gid not in open_goals:
+            open_goals[gid] = (t, payload.get("target"))
+        elif kind in ("goal_reached", "goal_aborted", "goal_canceled") and gid in open_goals:
+            start, target = open_goals.pop(gid)
+            out.append((start, t, target))
+    out += [(start, math.inf, target) for start, target in open_goals.values()]
+    return out
+
+
+def frame_times(end: float, fps: int) -> np.ndarray:
+    """The video frame times: from the session's start to its end."""
+    return np.arange(max(1, round(end * fps))) / fps
+
+
+def _poses_at(behaviour: dict[str, Any], times: np.ndarray) -> np.ndarray:
+    arr = np.asarray(behaviour["poses"], dtype=float).reshape(-1, 4)
+    out = np.empty((len(times), 3))
+    if not len(arr):
+        spawn = _world(behaviour).spawn
+        out[:] = (spawn.x, spawn.y, spawn.yaw)
+        return out
+    yaw = np.unwrap(arr[:, 3])  # so that interpolation turns the short way
+    for k, col in enumerate((arr[:, 1], arr[:, 2], yaw)):
+        out[:, k] = np.interp(times, arr[:, 0], col)
+    out[:, 2] = (out[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    return out
+
+
+def _world(behaviour: dict[str, Any]) -> Any:
+    from core.world import load_world
+
+    return load_world(behaviour["world"])
+
+
+def render(behaviour: dict[str, Any], what: str, fps: int, size: tuple[int, int]) -> dict[str, Any]:
+    """One view's video of the whole session (``plan``, ``front``), or the ``trajectory`` figure."""
+    from core.stimuli.render import FrontCamera, PlanView, VideoWriter
+
+    t0 = time.perf_counter()
+    world = _world(behaviour)
+    times = frame_times(float(behaviour["end"]), fps)
+    poses = _poses_at(behaviour, times)
+    targets = _targets(behaviour["events"])
+    xy = {w.id: (w.pose.x, w.pose.y) for w in world.waypoints}
+    plans = behaviour["plans"]
+    name = RENDER_FILES[what]
+    with tempfile.TemporaryDirectory(prefix="mentalist-study-render-") as tmp:
+        path = Path(tmp) / name
+        if what == "trajectory":
+            view = PlanView(size, world)
+            img = view.base()
+            view.trail(img, [(float(x), float(y)) for x, y, _ in poses])
+            view.robot(img, float(poses[0][0]), float(poses[0][1]), float(poses[0][2]), color=(150, 150, 150))
+            view.robot(img, *map(float, poses[-1]))
+            img.save(path, format="PNG")
+        elif what == "plan":
+            view = PlanView(size, world)
+            trail = [(float(x), float(y)) for x, y, _ in poses]
+            with VideoWriter(path, fps, size) as writer:
+                key, canvas, p = None, None, 0
+                for k, t in enumerate(times):
+                    while p < len(plans) and plans[p][0] <= t + 1e-9:
+                        p += 1
+                    target = next((xy.get(g) for a, b, g in targets if a <= t + 1e-9 <= b + 1e-9), None)
+                    if canvas is None or (p, target) != key:
+                        key = (p, target)
+                        canvas = view.base(plans[p - 1][1] if p else (), target)
+                        view.trail(canvas, trail[: k + 1])
+                    else:
+                        view.trail(canvas, trail[k - 1 : k + 1])
+                    img = canvas.copy()
+                    view.robot(img, *map(float, poses[k]))
+                    writer.write(np.asarray(img))
+        elif what == "front":
+            w, h = (max(16, 2 * round(s * FRONT_SCALE / 2)) for s in size)
+            camera = FrontCamera(world, w, h)
+            try:
+                with VideoWriter(path, fps, size) as writer:
+                    for x, y, yaw in poses:
+                        writer.write(camera.render(float(x), float(y), float(yaw)))
+            finally:
+                camera.close()
+        else:
+            raise ValueError(f"unknown render {what!r}: one of {', '.join(RENDERS)}")
+        data = path.read_bytes()
+    info = {"frames": len(times) if what != "trajectory" else 1, "duration": len(times) / fps}
+    return {"files": {name: data}, "info": info, "log": {"wall_s": time.perf_counter() - t0}}
+
+
+__all__ = ["RENDERS", "RENDER_FILES", "dumps", "jsonl", "narrate", "read_behaviour", "render", "simulate"]

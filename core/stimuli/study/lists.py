@@ -1,0 +1,111 @@
+"""Counterbalanced lists: which participant list sees which task, in which condition and view, when.
+
+A *cell* is a (condition, view) pair. With ``design = "between"`` a participant sees one frame
+only: the lists come in one group per frame, and a group's cells are (bare | that frame) x
+view. With ``within`` there is one group whose cells are (bare + every frame) x view.
+
+Within a group of ``L`` lists, list ``j`` puts task ``t`` in cell ``(t + j) mod C`` (a Latin
+square over the ``C`` cells), so each list holds every task once and, over the group, each
+task falls in every cell ``L / C`` times. The order of the tasks in list ``j`` is row
+``j mod R`` of a Williams square over the tasks (``R`` rows: ``n`` for an even number of tasks,
+``2n`` for an odd one), so each task is at each position equally often and each task directly
+follows each other task equally often. ``L = lcm(C, R)`` makes both balances complete. The
+square's symbols are assigned to the tasks by a random permutation seeded with the study seed.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+COLUMNS = ("list_id", "position", "task", "condition", "view", "item")
+
+
+@dataclass(frozen=True)
+class ListRow:
+    """One line of ``lists.csv``: what a list shows at one position."""
+
+    list_id: int
+    position: int  # 1-based
+    task: str
+    condition: str  # "bare" or a frame
+    view: str
+    item: str  # the item's folder, relative to the build: "<task>/<condition>"
+    group: str  # the list's group: its frame (between) or "within"
+
+
+def williams(n: int) -> list[list[int]]:
+    """A Williams (balanced Latin) square for ``n`` symbols: n rows when n is even, 2n when odd.
+
+    Row i is the first row ``0, 1, n-1, 2, n-2, ...`` shifted by i (mod n); an odd n adds every
+    row reversed, since one square alone cannot balance first-order carry-over then.
+    """
+    if n < 1:
+        raise ValueError(f"a Williams square needs at least one symbol, got {n}")
+    first, lo, hi = [0], 1, n - 1
+    while len(first) < n:
+        first.append(lo)
+        lo += 1
+        if len(first) < n:
+            first.append(hi)
+            hi -= 1
+    rows = [[(s + i) % n for s in first] for i in range(n)]
+    if n % 2:
+        rows += [row[::-1] for row in rows]
+    return rows
+
+
+def seeded_williams(n: int, seed: int) -> list[list[int]]:
+    """A Williams square whose symbols are relabelled by a permutation drawn from ``seed``."""
+    labels = list(range(n))
+    random.Random(f"williams-{seed}-{n}").shuffle(labels)
+    return [[labels[s] for s in row] for row in williams(n)]
+
+
+def cells(frames: Sequence[str], views: Sequence[str], design: str) -> dict[str, list[tuple[str, str]]]:
+    """The groups of lists and each group's cells, (condition, view), in a fixed order."""
+    groups: dict[str, tuple[str, ...]]
+    if design == "within":
+        groups = {"within": ("bare", *frames)}
+    elif design == "between":
+        groups = {f: ("bare", f) for f in frames}
+    else:
+        raise ValueError(f"unknown design {design!r}: between or within")
+    # Interleaved so that neighbouring cells differ in condition: a list with fewer tasks than
+    # cells then still mixes bare and explained items (k -> (k mod n, (k div n + k mod n) mod V)
+    # is one-to-one: within one condition the view index runs through every view).
+    n, v = len(next(iter(groups.values()))), len(views)
+    return {g: [(conds[k % n], views[(k // n + k % n) % v]) for k in range(n * v)] for g, conds in groups.items()}
+
+
+def make_lists(
+    tasks: Sequence[str], frames: Sequence[str], views: Sequence[str], design: str, seed: int
+) -> list[ListRow]:
+    """Every list's rows (see the module doc), lists numbered from 1 across the groups."""
+    if not tasks:
+        raise ValueError("no tasks to put in lists")
+    order = seeded_williams(len(tasks), seed)
+    rows: list[ListRow] = []
+    list_id = 0
+    for group, group_cells in cells(frames, views, design).items():
+        n_cells = len(group_cells)
+        n_lists = math.lcm(n_cells, len(order))
+        for j in range(n_lists):
+            list_id += 1
+            for pos, t in enumerate(order[j % len(order)], 1):
+                condition, view = group_cells[(t + j) % n_cells]
+                task = tasks[t]
+                rows.append(ListRow(list_id, pos, task, condition, view, f"{task}/{condition}", group))
+    return rows
+
+
+def lists_csv(rows: Sequence[ListRow]) -> str:
+    """``lists.csv``: a header of COLUMNS, then one line per row (task ids need no quoting)."""
+    lines = [",".join(COLUMNS)]
+    lines += [f"{r.list_id},{r.position},{r.task},{r.condition},{r.view},{r.item}" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["COLUMNS", "ListRow", "cells", "lists_csv", "make_lists", "seeded_williams", "williams"]

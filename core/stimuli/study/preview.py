@@ -1,0 +1,77 @@
+"""``index.html``: the whole set on one page, for the researcher (not for participants).
+
+Every item's videos as ``<video>``, each framed item with its frame's subtitles as a
+``<track>``, the bare item beside them, and the lists as tables. Nothing is loaded from
+another host: the page's style is inline and every path is relative to the build folder, so
+the page works from any static server (a browser refuses ``<track>`` files over ``file://``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from html import escape
+from typing import Any
+
+from core.stimuli.study.design import Study
+from core.stimuli.study.lists import COLUMNS, ListRow
+
+STYLE = """
+body { font: 14px/1.4 system-ui, sans-serif; margin: 1.5em; color: #222; }
+h2 { margin-top: 2em; border-bottom: 1px solid #ccc; }
+.row { display: flex; flex-wrap: wrap; gap: 1em; margin: 0.5em 0 1.5em; }
+figure { margin: 0; } figcaption { font-size: 12px; color: #555; }
+video { width: 320px; background: #000; }
+table { border-collapse: collapse; margin: 0.5em 1.5em 1.5em 0; display: inline-table; vertical-align: top; }
+td, th { border: 1px solid #ccc; padding: 2px 6px; font-size: 12px; }
+"""
+
+
+def _video(item: dict[str, Any], view: str) -> str:
+    entry = item["views"][view]
+    track = ""
+    if "subtitles_vtt" in entry:
+        label = escape(item["condition"])
+        track = f'\n    <track kind="subtitles" srclang="en" label="{label}" src="{escape(entry["subtitles_vtt"])}" default>'
+    return (
+        f'<figure><video controls muted preload="metadata" data-item="{escape(item["item"])}" '
+        f'data-view="{escape(view)}" src="{escape(entry["video"])}">{track}\n  </video>'
+        f"<figcaption>{escape(item['condition'])} · {escape(view)} view · {item['duration']:.1f} s</figcaption></figure>"
+    )
+
+
+def index_html(study: Study, items: Sequence[dict[str, Any]], rows: Sequence[ListRow]) -> str:
+    """The preview page of a build (see the module doc)."""
+    out = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{escape(study.name)}: stimuli</title><style>{STYLE}</style></head><body>",
+        f"<h1>{escape(study.name)}</h1>",
+        f"<p>{len(study.tasks)} tasks · frames: {escape(', '.join(study.frames))} · views: "
+        f"{escape(', '.join(study.views))} · design: {escape(study.design)} · narrator: {escape(study.llm)} · "
+        f'{study.fps} fps, {study.size[0]}x{study.size[1]} · <a href="lists.csv">lists.csv</a> · '
+        '<a href="manifest.json">manifest.json</a></p>',
+    ]
+    for task in study.tasks:
+        out.append(f'<h2 id="task-{escape(task.id)}">{escape(task.id)} <small>({escape(task.scenario.world)})</small></h2>')
+        mine = [i for i in items if i["task"] == task.id]
+        for view in study.views:
+            out.append('<div class="row">')
+            out.extend(_video(item, view) for item in mine)
+            out.append("</div>")
+        out.append(f'<p><img src="{escape(task.id)}/trajectory.png" alt="trajectory of {escape(task.id)}" width="320"></p>')
+    out.append("<h2>Lists</h2>")
+    by_list: dict[int, list[ListRow]] = {}
+    for row in rows:
+        by_list.setdefault(row.list_id, []).append(row)
+    for list_id, mine in by_list.items():
+        out.append(f'<table class="list" data-list="{list_id}"><caption>list {list_id} ({escape(mine[0].group)})</caption>')
+        out.append("<tr>" + "".join(f"<th>{c}</th>" for c in COLUMNS) + "</tr>")
+        for r in mine:
+            cols = (r.list_id, r.position, r.task, r.condition, r.view, r.item)
+            out.append("<tr>" + "".join(f"<td>{escape(str(c))}</td>" for c in cols) + "</tr>")
+        out.append("</table>")
+    out.append("</body></html>")
+    return "\n".join(out) + "\n"
+
+
+__all__ = ["index_html"]
