@@ -132,7 +132,8 @@ def assemble(
         "files": _files(out),
     }
     write_atomic(out / "manifest.json", (json.dumps(manifest, ensure_ascii=False, indent=2) + "\n").encode())
-    return {"tasks": len(task_ids), "items": len(items), "lists": manifest["lists"]["count"], "files": len(manifest["files"])}
+    n_lists, n_files = manifest["lists"]["count"], len(manifest["files"])
+    return {"tasks": len(task_ids), "items": len(items), "lists": n_lists, "files": n_files}
 
 
 __all__ = ["FORMAT", "assemble", "item_entry"]

@@ -72,7 +72,8 @@ def sim_node(study: Study, task: Any, model: ModelIdentity) -> Node:
     frame = study.frames[0]
     key = node_key("simulate", task=spec, model=model.to_dict(), frame=frame)
     outputs = {n: f"{BUILD_DIR}/sim/{task.id}/{n}" for n in ("behaviour.json", "recording.mcap")}
-    return Node(f"simulate {task.id}", "simulate", task.id, key, outputs, {"spec": spec, "llm": study.llm, "frame": frame})
+    args = {"spec": spec, "llm": study.llm, "frame": frame}
+    return Node(f"simulate {task.id}", "simulate", task.id, key, outputs, args)
 
 
 def task_nodes(study: Study, task_id: str, behaviour_sha: str, model: ModelIdentity) -> list[Node]:

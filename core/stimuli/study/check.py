@@ -82,7 +82,7 @@ def check(out: str | Path) -> dict[str, Any]:
         files = manifest["files"]
         items = manifest["items"]
     except FileNotFoundError:
-        raise CheckError(f"{out}: no {MANIFEST}: not a built stimulus set (build it with mentalist stimuli build)") from None
+        raise CheckError(f"{out}: no {MANIFEST}: not a stimulus set (make one: mentalist stimuli build)") from None
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise CheckError(f"{out / MANIFEST}: unreadable manifest ({exc}); rebuild the set") from None
     problems = []

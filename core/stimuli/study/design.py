@@ -222,7 +222,7 @@ def load_study(path: str | Path) -> Study:
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
-        raise StudyError(f"{path}: no such study file; give the path of a .toml file (e.g. studies/paper.toml)") from None
+        raise StudyError(f"{path}: no such study file; give a .toml file's path (e.g. studies/paper.toml)") from None
     except OSError as exc:
         raise StudyError(f"{path}: cannot read the study file ({exc.strerror or exc})") from None
     try:

@@ -30,12 +30,13 @@ def _video(item: dict[str, Any], view: str) -> str:
     entry = item["views"][view]
     track = ""
     if "subtitles_vtt" in entry:
-        label = escape(item["condition"])
-        track = f'\n    <track kind="subtitles" srclang="en" label="{label}" src="{escape(entry["subtitles_vtt"])}" default>'
+        label, src = escape(item["condition"]), escape(entry["subtitles_vtt"])
+        track = f'\n    <track kind="subtitles" srclang="en" label="{label}" src="{src}" default>'
     return (
         f'<figure><video controls muted preload="metadata" data-item="{escape(item["item"])}" '
         f'data-view="{escape(view)}" src="{escape(entry["video"])}">{track}\n  </video>'
-        f"<figcaption>{escape(item['condition'])} · {escape(view)} view · {item['duration']:.1f} s</figcaption></figure>"
+        f"<figcaption>{escape(item['condition'])} · {escape(view)} view · {item['duration']:.1f} s</figcaption>"
+        "</figure>"
     )
 
 
@@ -52,19 +53,21 @@ def index_html(study: Study, items: Sequence[dict[str, Any]], rows: Sequence[Lis
         '<a href="manifest.json">manifest.json</a></p>',
     ]
     for task in study.tasks:
-        out.append(f'<h2 id="task-{escape(task.id)}">{escape(task.id)} <small>({escape(task.scenario.world)})</small></h2>')
+        tid = escape(task.id)
+        out.append(f'<h2 id="task-{tid}">{tid} <small>({escape(task.scenario.world)})</small></h2>')
         mine = [i for i in items if i["task"] == task.id]
         for view in study.views:
             out.append('<div class="row">')
             out.extend(_video(item, view) for item in mine)
             out.append("</div>")
-        out.append(f'<p><img src="{escape(task.id)}/trajectory.png" alt="trajectory of {escape(task.id)}" width="320"></p>')
+        out.append(f'<p><img src="{tid}/trajectory.png" alt="trajectory of {tid}" width="320"></p>')
     out.append("<h2>Lists</h2>")
     by_list: dict[int, list[ListRow]] = {}
     for row in rows:
         by_list.setdefault(row.list_id, []).append(row)
     for list_id, mine in by_list.items():
-        out.append(f'<table class="list" data-list="{list_id}"><caption>list {list_id} ({escape(mine[0].group)})</caption>')
+        caption = f"list {list_id} ({escape(mine[0].group)})"
+        out.append(f'<table class="list" data-list="{list_id}"><caption>{caption}</caption>')
         out.append("<tr>" + "".join(f"<th>{c}</th>" for c in COLUMNS) + "</tr>")
         for r in mine:
             cols = (r.list_id, r.position, r.task, r.condition, r.view, r.item)
