@@ -446,6 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.add_argument("--only", help="comma-separated groups: sim,planner,language,app,export,...")
     p.set_defaults(func=cmd_bench)
+    __import__("tui.cli_stimuli").cli_stimuli.register(sub)  # stimuli build|check
     return parser
 
 
