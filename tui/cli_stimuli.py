@@ -9,6 +9,13 @@ from pathlib import Path
 from typing import Any
 
 
+def _usage(message: str) -> int:
+    """Bad input: one line and exit status 2 (returned, not raised: under ``python -m tui.cli`` the
+    CLI's UsageError is ``__main__``'s, another class than ``tui.cli``'s)."""
+    print(f"mentalist: {message}", file=sys.stderr)
+    return 2
+
+
 class _StageBars:
     """One rich progress bar per build stage (simulate, narrate, render, audit) with its ETA, on stderr."""
 
@@ -53,15 +60,14 @@ def cmd_build(args: argparse.Namespace) -> int:
     from core.language.backends import BackendError
     from core.stimuli.study.build import STAGES, AuditError, BuildError, build, check_backend
     from core.stimuli.study.design import StudyError, load_study
-    from tui.cli import UsageError
 
     if args.workers < 1:
-        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+        return _usage(f"--workers must be at least 1, got {args.workers}")
     try:
         study = load_study(args.study)
         check_backend(args.llm or study.llm)
     except (StudyError, BackendError) as exc:
-        raise UsageError(str(exc)) from None
+        return _usage(str(exc))
     try:
         with _StageBars(STAGES, quiet=args.quiet) as bars:
             summary = build(study, Path(args.out), workers=args.workers, ray=args.ray, llm=args.llm, progress=bars)
@@ -71,7 +77,7 @@ def cmd_build(args: argparse.Namespace) -> int:
             print(f"  {line}", file=sys.stderr)
         return 1
     except (StudyError, BackendError) as exc:
-        raise UsageError(str(exc)) from None
+        return _usage(str(exc))
     except BuildError as exc:
         print(f"mentalist: {exc}", file=sys.stderr)
         return 1
@@ -89,12 +95,11 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     from core.stimuli.study.check import CheckError, check
-    from tui.cli import UsageError
 
     try:
         report: dict[str, Any] = check(Path(args.dir))
     except CheckError as exc:
-        raise UsageError(str(exc)) from None
+        return _usage(str(exc))
     if args.json:
         print(json.dumps(report, indent=2))
     elif report["ok"]:
