@@ -7,6 +7,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
+CHROMIUM := /usr/bin/chromium
+
 .PHONY: run test check bench clean
 
 # A native llama.cpp build crashes on these machines (the AMX kernel): pin the x86-64 kernels.
@@ -24,7 +26,13 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(VENV)/bin/mentalist $(ARGS)
 
-test: $(STAMP)
+# The stimulus preview's browser test drives Debian's chromium (Playwright cannot download its
+# own here); installed only when missing (CI runs as root on a fresh machine).
+$(CHROMIUM):
+	@command -v apt-get >/dev/null || { echo "install chromium at $(CHROMIUM) (Debian: apt-get install chromium)"; exit 1; }
+	apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
+
+test: $(STAMP) $(CHROMIUM)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -n 2 --dist loadgroup
 

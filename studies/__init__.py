@@ -1,0 +1,1 @@
+"""Study files: a stimulus set described as data (see core.stimuli.study.design)."""
