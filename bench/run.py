@@ -159,8 +159,10 @@ BENCHMARKS: dict[str, Callable[[bool], list[Figure]]] = {
 def _register_optional() -> None:
     # Benchmarks whose modules pull in heavier dependencies (video, models) load lazily.
     from bench.export import bench_export
+    from bench.stimuli import bench_stimuli
 
     BENCHMARKS["export"] = bench_export
+    BENCHMARKS["stimuli"] = bench_stimuli
     try:
         from bench.language import bench_language
     except ImportError:

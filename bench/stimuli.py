@@ -1,0 +1,71 @@
+"""Benchmark of ``mentalist stimuli build``: a whole study from nothing, its scaling, Ray, a rebuild.
+
+Full run: ``studies/paper.toml`` (4 tasks in both worlds, 3 frames, 2 views, 640x480 at 10 fps)
+built from nothing with the rules backend on 2 workers (target: under 5 minutes), the same on
+1 worker (the ratio's target: at least 1.7x on 2 cores), on a local Ray cluster of 2 CPUs, with
+the embedded model as narrator and decider, and a rebuild of the unchanged study (target: under
+5% of the first build). ``quick`` builds the tests' small study instead (2 short tasks, small
+videos) and leaves the embedded build out.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from bench.run import Figure, figure
+
+GROUP = "stimuli"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _timed_build(study: object, out: Path, **kwargs: object) -> tuple[float, dict]:
+    from core.stimuli.study.build import build
+
+    t0 = time.perf_counter()
+    summary = build(study, out, **kwargs)
+    return time.perf_counter() - t0, summary
+
+
+def bench_stimuli(quick: bool = False) -> list[Figure]:
+    """Build times of a study (see the module doc), each beside its target."""
+    from core.language.backends import BackendError
+    from core.stimuli.study.build import check_backend
+    from core.stimuli.study.design import load_study
+
+    path = ROOT / ("tests/data/small_study.toml" if quick else "studies/paper.toml")
+    study = replace(load_study(path), llm="rules")
+    name = path.stem
+    figures = []
+    with tempfile.TemporaryDirectory(prefix="mentalist-bench-stimuli-") as tmp:
+        tmp = Path(tmp)
+        two, summary = _timed_build(study, tmp / "w2", workers=2)
+        figures.append(figure(GROUP, f"{name}.toml, rules, 2 workers, from nothing", two, "s", "< 300"))
+        rebuild, again = _timed_build(study, tmp / "w2", workers=2)
+        assert sum(again["built"].values()) == 0, again["built"]
+        figures.append(figure(GROUP, "rebuild of the unchanged study", rebuild, "s"))
+        figures.append(figure(GROUP, "rebuild / first build", 100 * rebuild / two, "%", "< 5"))
+        one, _ = _timed_build(study, tmp / "w1", workers=1)
+        figures.append(figure(GROUP, f"{name}.toml, rules, 1 worker, from nothing", one, "s"))
+        figures.append(figure(GROUP, "speed-up: 2 workers against 1", one / two, "x", ">= 1.7"))
+        ray_s, _ = _timed_build(study, tmp / "ray", workers=2, ray="local")
+        figures.append(figure(GROUP, f"{name}.toml, rules, Ray local (2 CPUs, with its start)", ray_s, "s"))
+        figures.append(figure(GROUP, "Ray local / local pool (2 workers)", ray_s / two, "ratio"))
+        files = summary["files"]
+        figures.append(
+            figure(GROUP, f"files in the set ({summary['items']} items, {summary['lists']} lists)", files, "")
+        )
+        if not quick:
+            try:
+                check_backend("embedded")
+            except BackendError as exc:
+                print(f"stimuli bench: no embedded build ({exc})")
+            else:
+                emb, _ = _timed_build(replace(study, llm="embedded"), tmp / "embedded", workers=2)
+                figures.append(figure(GROUP, f"{name}.toml, embedded model, 2 workers, from nothing", emb, "s"))
+    return figures
+
+
+__all__ = ["bench_stimuli"]
