@@ -10,6 +10,8 @@ videos) and leaves the embedded build out.
 
 from __future__ import annotations
 
+import os
+import resource
 import tempfile
 import time
 from dataclasses import replace
@@ -21,11 +23,18 @@ GROUP = "stimuli"
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its finished children (the pool's workers, once shut down)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _timed_build(study: object, out: Path, **kwargs: object) -> tuple[float, dict]:
     from core.stimuli.study.build import build
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     summary = build(study, out, **kwargs)
+    summary["cpu_s"] = _cpu_s() - c0
     return time.perf_counter() - t0, summary
 
 
@@ -43,6 +52,9 @@ def bench_stimuli(quick: bool = False) -> list[Figure]:
         tmp = Path(tmp)
         two, summary = _timed_build(study, tmp / "w2", workers=2)
         figures.append(figure(GROUP, f"{name}.toml, rules, 2 workers, from nothing", two, "s", "< 300"))
+        # On a shared machine the wall times above move with the load; the CPU time much less.
+        figures.append(figure(GROUP, "  its CPU time (driver + workers)", summary["cpu_s"], "s"))
+        figures.append(figure(GROUP, "  load average (1 min) after it", os.getloadavg()[0], ""))
         rebuild, again = _timed_build(study, tmp / "w2", workers=2)
         assert sum(again["built"].values()) == 0, again["built"]
         figures.append(figure(GROUP, "rebuild of the unchanged study", rebuild, "s"))

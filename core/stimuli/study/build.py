@@ -136,7 +136,7 @@ def build(
     t_start = time.perf_counter()
     out = Path(out)
     if llm is not None:
-        study = replace(study, llm=check_llm(llm, Path.cwd(), "--llm", "--llm"))
+        study = replace(study, llm=check_llm(llm, Path.cwd(), "--llm", "value"))
     model = model_identity(study.llm)
     n_tasks = len(study.tasks)
     n_renders = len(study.views) + 1
