@@ -107,6 +107,11 @@ def task_nodes(study: Study, task_id: str, behaviour_sha: str, model: ModelIdent
     return nodes
 
 
+def expected_sim_s(task: Any) -> float:
+    """A rough sim length of a task, to start the longest first (its renders wait for it)."""
+    return sum(s.value if s.kind == "wait" else 30.0 if s.kind == "until" else 0.0 for s in task.scenario.steps)
+
+
 def _render_input(behaviour: dict[str, Any]) -> dict[str, Any]:
     """What a render needs (the chat and the transitions stay behind)."""
     return {k: behaviour[k] for k in ("world", "seed", "end", "poses", "plans", "events")}
@@ -195,7 +200,8 @@ def build(
                 pending[executor().submit(child, data)] = child
 
     try:
-        for task_id in task_ids:
+        # The longest simulations first: with the renders that follow them they are the critical path.
+        for task_id in [t.id for t in sorted(study.tasks, key=expected_sim_s, reverse=True)]:
             node = sims[task_id]
             if is_built(out, node):
                 counts["skipped"]["simulate"] += 1
