@@ -93,7 +93,10 @@ def test_one_behaviour_narrated_in_every_frame_by_the_backend(ref: tuple[Path, d
                 assert (x["state"], x["situation"]) == (y["state"], y["situation"])
                 assert (x["frame"], y["frame"]) == ("intentional", "mechanistic")
                 assert x["source"] == y["source"] == "rules" and x["text"] != y["text"]
-        assert "ROBOT:" in (out / task / "mechanistic" / "subtitles.vtt").read_text()
+        for frame in ("intentional", "mechanistic"):  # what a participant reads cues no condition
+            words = (out / task / frame / "subtitles.vtt").read_text().lower()
+            assert "robot:" in words and "user:" in words
+            assert not any(w in words for w in ("intentional", "teleological", "mechanistic", "fallback", "rules"))
 
 
 def test_no_wall_clock_field_in_any_item_file(ref: tuple[Path, dict]) -> None:
