@@ -195,3 +195,19 @@ def test_ray_build_on_a_local_cluster_is_byte_identical(ref: tuple[Path, dict], 
     assert not ray.is_initialized()  # and stops it
     assert summary["built"] == {"simulate": 2, "narrate": 4, "render": 6}
     assert item_files(tmp_path / "ray") == item_files(out)
+
+
+def test_cli_prints_a_json_summary_and_a_bar_per_stage(ref: tuple[Path, dict]) -> None:
+    out, _ = ref
+    run = subprocess.run(
+        [sys.executable, "-m", "tui.cli", "stimuli", "build", str(STUDY), "--out", str(out), "--json"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(run.stdout)
+    assert summary["skipped"] == {"simulate": 2, "narrate": 4, "render": 6} and summary["lists"] == 8
+    for stage in ("simulate", "narrate", "render", "audit"):
+        assert stage in run.stderr  # the rich bars, on stderr
+    assert "ETA" in run.stderr and "Traceback" not in run.stderr
