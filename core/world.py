@@ -85,6 +85,8 @@ class World:
     boxes: tuple[Box, ...]
     waypoints: tuple[Waypoint, ...]
     source: str = ""
+    # (kind, material) pairs from the [materials] table; "floor" names the floor's material.
+    materials: tuple[tuple[str, str], ...] = ()
 
     @property
     def width(self) -> float:
@@ -105,6 +107,10 @@ class World:
     @property
     def waypoint_ids(self) -> tuple[str, ...]:
         return tuple(w.id for w in self.waypoints)
+
+    def material(self, kind: str) -> str | None:
+        """The material (a name in ``worlds/materials.toml``) of this kind of object, or None: flat colour."""
+        return dict(self.materials).get(kind)
 
 
 WALL_THICKNESS = 0.15
@@ -252,6 +258,7 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
                 )
         waypoints.append(Waypoint(wp_id, f.get("name", str), tuple(aliases), f.get("description", str, ""), pose))
     _check_inside(spawn_f, "", spawn, x_min, x_max, y_min, y_max)
+    materials = _materials(_Fields(source, "materials", top.get("materials", dict, {})))
     for box in boxes:
         if box.contains(spawn.x, spawn.y, margin=0.2):
             spawn_f.fail("", f"spawn ({spawn.x:.2f}, {spawn.y:.2f}) collides with {box.name!r}; move it to free floor")
@@ -267,7 +274,20 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
         boxes=tuple(boxes),
         waypoints=tuple(waypoints),
         source=source,
+        materials=materials,
     )
+
+
+def _materials(f: _Fields) -> tuple[tuple[str, str], ...]:
+    """The [materials] table: object kind (or "floor") = a material named in ``worlds/materials.toml``."""
+    known = set(read_toml(_worlds_dir() / "materials.toml", WorldError, "materials file"))
+    out = []
+    for kind in f.table:
+        name = f.get(kind, str)
+        if name not in known:
+            f.fail(kind, f"unknown material {name!r}; choose one of {', '.join(sorted(known))}")
+        out.append((kind, name))
+    return tuple(out)
 
 
 def _check_inside(f: _Fields, key: str, pose: Pose2D, x_min: float, x_max: float, y_min: float, y_max: float) -> None:

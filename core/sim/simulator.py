@@ -16,6 +16,7 @@ from importlib import resources
 import numpy as np
 
 from core.geometry import wrap_angle
+from core.sim import renderer as render_choice
 from core.sim.quiet import quiet_fds
 
 with quiet_fds():
@@ -98,7 +99,13 @@ class Simulator:
         seed: int = 0,
         odom_noise: OdomNoise | None = None,
         spawn: Pose2D | None = None,
+        renderer: str = "tiny",
     ) -> None:
+        """``renderer`` draws :meth:`camera_image`: "tiny" (TinyRenderer, lit, no shadows), "egl"
+        (the EGL plugin, lit and shadowed) or "auto" (EGL where it works here). A choice that
+        cannot start falls back to TinyRenderer; :attr:`renderer` says which is in use and
+        :attr:`render_notice` why it is not the one asked for.
+        """
         self.world = world
         self.seed = seed
         self.odom_noise = odom_noise if odom_noise is not None else OdomNoise()
@@ -110,21 +117,23 @@ class Simulator:
         self._motor_set = False
         self._box_ids: dict[int, str] = {}
         start = spawn or world.spawn
+        choice = render_choice.choose(renderer)  # a probe in a child process, before this client exists
         with quiet_fds():
             self.client = p.connect(p.DIRECT)
             cid = self.client
+            # The plugin must be in the client before any body: bodies made earlier are not drawn.
+            choice = render_choice.attach(cid, choice)
+            self.renderer: str = choice.name
+            self.render_notice: str | None = choice.notice
+            self._textures: dict[str, int] = {}
             p.setGravity(0, 0, -9.81, physicsClientId=cid)
             p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=1, physicsClientId=cid)
             plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
-            # A plane has no visual in the TinyRenderer: a thin floor slab gives the camera a floor.
-            floor = p.createVisualShape(
-                p.GEOM_BOX,
-                halfExtents=[world.width / 2 + 1, world.height / 2 + 1, 0.005],
-                visualFramePosition=[(world.x_min + world.x_max) / 2, (world.y_min + world.y_max) / 2, -0.005],
-                rgbaColor=[0.72, 0.68, 0.6, 1.0],
-                physicsClientId=cid,
-            )
+            # A plane has no visual in the TinyRenderer: a floor mesh (or slab) gives the camera a floor.
+            floor, floor_tex = self._floor_visual(world)
             self._plane = p.createMultiBody(0, plane, floor, physicsClientId=cid)
+            if floor_tex is not None:
+                p.changeVisualShape(self._plane, -1, textureUniqueId=floor_tex, physicsClientId=cid)
             p.changeDynamics(self._plane, -1, lateralFriction=1.0, physicsClientId=cid)
             for box in world.boxes:
                 self.add_obstacle(box)
@@ -181,7 +190,16 @@ class Simulator:
         cid = self.client
         half = [box.sx / 2, box.sy / 2, box.sz / 2]
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
-        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[*box.color, 1.0], physicsClientId=cid)
+        name = self.world.material(box.kind)
+        texture = self._texture(name) if name else None
+        if name and texture is not None:
+            from core.sim.meshes import box_obj, obj_file
+            from core.sim.textures import material
+
+            mesh = str(obj_file(box_obj(box, material(name))))
+            vis = p.createVisualShape(p.GEOM_MESH, fileName=mesh, rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
+        else:
+            vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[*box.color, 1.0], physicsClientId=cid)
         body = p.createMultiBody(
             0,
             col,
@@ -191,6 +209,39 @@ class Simulator:
             physicsClientId=cid,
         )
         self._box_ids[body] = box.name
+        if name and texture is not None:
+            p.changeVisualShape(body, -1, textureUniqueId=texture, physicsClientId=cid)
+
+    def _texture(self, name: str) -> int | None:
+        """The client's texture id of a material (loaded once per client), None if it will not load."""
+        if name not in self._textures:
+            from core.sim.textures import material
+
+            tex = p.loadTexture(str(material(name).texture_file), physicsClientId=self.client)
+            self._textures[name] = tex
+        tex = self._textures[name]
+        return tex if tex >= 0 else None
+
+    def _floor_visual(self, world: World) -> tuple[int, int | None]:
+        """The floor's visual shape (a textured mesh with the world's floor material, else a slab) and texture."""
+        cid = self.client
+        x0, x1, y0, y1 = world.x_min - 1, world.x_max + 1, world.y_min - 1, world.y_max + 1
+        name = world.material("floor")
+        texture = self._texture(name) if name else None
+        if name and texture is not None:
+            from core.sim.meshes import floor_obj, obj_file
+            from core.sim.textures import material
+
+            mesh = str(obj_file(floor_obj(x0, x1, y0, y1, material(name))))
+            return p.createVisualShape(p.GEOM_MESH, fileName=mesh, physicsClientId=cid), texture
+        slab = p.createVisualShape(
+            p.GEOM_BOX,
+            halfExtents=[(x1 - x0) / 2, (y1 - y0) / 2, 0.005],
+            visualFramePosition=[(x0 + x1) / 2, (y0 + y1) / 2, -0.005],
+            rgbaColor=[0.72, 0.68, 0.6, 1.0],
+            physicsClientId=cid,
+        )
+        return slab, None
 
     # ---- actuation -------------------------------------------------------
     def set_cmd_vel(self, linear: float, angular: float) -> tuple[float, float]:
@@ -316,7 +367,7 @@ class Simulator:
         view = p.computeViewMatrix(eye, target, [0, 0, 1], physicsClientId=self.client)
         proj = p.computeProjectionMatrixFOV(vfov, aspect, 0.02, 30.0, physicsClientId=self.client)
         _, _, rgba, _, _ = p.getCameraImage(
-            width, height, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=self.client
+            width, height, view, proj, physicsClientId=self.client, **render_choice.camera_kwargs(self.renderer)
         )
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3]
 

@@ -1,0 +1,172 @@
+"""Which renderer draws the camera images: PyBullet's EGL plugin (lit, shadowed) or TinyRenderer.
+
+The EGL plugin (``eglRenderer``, shipped in the pybullet wheel) renders with OpenGL through
+Mesa (the software llvmpipe on machines without a GPU): light, shadows and textures at about
+the cost TinyRenderer pays without them. Two of its habits decide the shape of this module:
+
+- it must be loaded into a client *before* any body is created (bodies made earlier are not
+  synced to it and the image is only the background), so the choice is made at client creation;
+- where EGL cannot start (no libEGL, no usable display) the plugin calls ``exit()`` and takes the
+  whole process with it. So the first choice of EGL in a process is checked by a probe in a
+  child process (``python -m core.sim.renderer``), and only a probe that drew an image lets the
+  plugin into this process; otherwise TinyRenderer is used, with a notice saying why.
+
+``MENTALIST_RENDERER`` (``auto``, ``egl`` or ``tiny``) overrides the caller's choice;
+``MENTALIST_EGL_PLUGIN`` names another plugin file (the tests use it to make EGL fail for real).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from core.sim.quiet import quiet_fds
+
+with quiet_fds():
+    import pybullet as p
+
+CHOICES = ("auto", "egl", "tiny")
+ENV_RENDERER = "MENTALIST_RENDERER"
+ENV_PLUGIN = "MENTALIST_EGL_PLUGIN"
+PROBE_TIMEOUT = 120.0  # s: the first EGL frame compiles llvmpipe's shaders (seconds on a busy machine)
+# Sunlight from high behind the camera's usual side: long, soft-edged shadows in front of furniture.
+LIGHT_DIRECTION = (0.45, -0.35, 1.0)
+LIGHT_COLOR = (1.0, 0.97, 0.9)
+
+
+@dataclass(frozen=True)
+class RendererChoice:
+    """The renderer a client will use, and why it is not the one asked for (None when it is)."""
+
+    name: str  # "egl" | "tiny"
+    notice: str | None = None
+
+
+def plugin_path() -> str | None:
+    """The EGL plugin file: ``$MENTALIST_EGL_PLUGIN``, else the one in the pybullet wheel."""
+    override = os.environ.get(ENV_PLUGIN)
+    if override:
+        return override
+    import importlib.util
+
+    spec = importlib.util.find_spec("eglRenderer")
+    return spec.origin if spec is not None and spec.origin else None
+
+
+def _wanted(want: str) -> str:
+    env = os.environ.get(ENV_RENDERER, "").strip().lower()
+    if env in CHOICES:
+        want = env
+    if want not in CHOICES:
+        raise ValueError(f"renderer must be one of {', '.join(CHOICES)}, got {want!r}")
+    return want
+
+
+@cache
+def _probe(plugin: str) -> str | None:
+    """None if EGL drew an image in a child process with ``plugin``, else the reason it did not."""
+    if not Path(plugin).is_file():
+        return f"no plugin file at {plugin}"
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "core.sim.renderer", plugin],
+            capture_output=True,
+            timeout=PROBE_TIMEOUT,
+            stdin=subprocess.DEVNULL,
+            env={**os.environ, "PYTHONPATH": _pythonpath()},
+        )
+    except subprocess.TimeoutExpired:
+        return f"the EGL probe took over {PROBE_TIMEOUT:.0f} s"
+    except OSError as exc:
+        return f"the EGL probe could not start ({exc})"
+    if done.returncode == 0 and done.stdout.strip().endswith(b"egl ok"):
+        return None
+    said = [ln for ln in done.stderr.decode(errors="replace").splitlines() + done.stdout.decode().splitlines() if ln]
+    return f"EGL probe exit code {done.returncode}{': ' + said[-1].strip() if said else ''}"
+
+
+def _pythonpath() -> str:
+    root = str(Path(__file__).resolve().parents[2])  # the child must import this very `core`
+    return os.pathsep.join(x for x in (root, os.environ.get("PYTHONPATH")) if x)
+
+
+def choose(want: str = "auto") -> RendererChoice:
+    """The renderer for ``want`` ("auto": EGL if it works here, "egl": EGL, checked the same way, "tiny").
+
+    The probe runs once per process and plugin file; later calls reuse its answer.
+    """
+    want = _wanted(want)
+    if want == "tiny":
+        return RendererChoice("tiny")
+    plugin = plugin_path()
+    why = "the pybullet wheel has no eglRenderer plugin" if plugin is None else _probe(plugin)
+    if why is None:
+        return RendererChoice("egl")
+    return RendererChoice("tiny", f"EGL renderer unavailable ({why}); camera images drawn with TinyRenderer")
+
+
+def attach(client: int, choice: RendererChoice) -> RendererChoice:
+    """Load the plugin into a fresh ``client`` (before any body) if ``choice`` is EGL; returns what is in use.
+
+    Call with a choice from :func:`choose`: its probe is what makes loading safe.
+    """
+    if choice.name != "egl":
+        return choice
+    plugin = plugin_path()
+    with quiet_fds():
+        pid = p.loadPlugin(plugin, "_eglRendererPlugin", physicsClientId=client) if plugin else -1
+    if pid < 0:
+        return RendererChoice("tiny", f"EGL plugin {plugin} did not load; camera images drawn with TinyRenderer")
+    return choice
+
+
+def camera_kwargs(renderer: str) -> dict[str, object]:
+    """The getCameraImage arguments for ``renderer``: lit in both, shadowed with EGL.
+
+    TinyRenderer's shadows cost about 3.5 times its plain frame (230 against 66 ms at 640x480),
+    so the fallback keeps the light and drops the shadow.
+    """
+    common = {"lightDirection": list(LIGHT_DIRECTION), "lightColor": list(LIGHT_COLOR)}
+    if renderer == "egl":
+        return {"renderer": p.ER_BULLET_HARDWARE_OPENGL, "shadow": 1, **common}
+    return {
+        "renderer": p.ER_TINY_RENDERER,
+        "shadow": 0,
+        "lightAmbientCoeff": 0.55,
+        "lightDiffuseCoeff": 0.5,
+        "lightSpecularCoeff": 0.05,
+        **common,
+    }
+
+
+def _probe_main(plugin: str) -> int:
+    """Load the plugin, draw a box, and say ``egl ok`` if the box shows (the parent reads stdout)."""
+    out = os.fdopen(os.dup(1), "w")
+    os.dup2(2, 1)  # the plugin's own chatter goes to stderr
+    cid = p.connect(p.DIRECT)
+    if p.loadPlugin(plugin, "_eglRendererPlugin", physicsClientId=cid) < 0:
+        print("loadPlugin failed", file=sys.stderr)
+        return 1
+    red = [0.9, 0.1, 0.1, 1]
+    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.3, 0.3, 0.3], rgbaColor=red, physicsClientId=cid)
+    p.createMultiBody(0, -1, vis, basePosition=[1.5, 0, 0], physicsClientId=cid)
+    view = p.computeViewMatrix([0, 0, 0], [1, 0, 0], [0, 0, 1], physicsClientId=cid)
+    proj = p.computeProjectionMatrixFOV(60, 1, 0.05, 10, physicsClientId=cid)
+    rgba = p.getCameraImage(16, 16, view, proj, physicsClientId=cid, **camera_kwargs("egl"))[2]
+    centre = np.asarray(rgba, dtype=np.uint8).reshape(16, 16, 4)[8, 8]
+    if not (centre[0] > 100 and centre[1] < 80):
+        print(f"the probe's red box did not show (centre pixel {centre.tolist()})", file=sys.stderr)
+        return 1
+    out.write("egl ok\n")
+    out.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_probe_main(sys.argv[1]))
