@@ -274,6 +274,8 @@ def cmd_export(args: argparse.Namespace) -> int:
                 size=(width, height),
                 progress=bar,
                 llm=args.llm,
+                burn_in=args.burn_in,
+                renderer=args.renderer,
             )
     except (RecordingError, ExportError, OSError) as exc:
         raise UsageError(str(exc)) from None
@@ -424,6 +426,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=int, default=10)
     p.add_argument("--size", default="640x480")
     p.add_argument("--llm", default="rules", help="narrator for the frames not recorded")
+    p.add_argument("--burn-in", action="store_true", help="also write each framed item with its subtitles drawn in")
+    p.add_argument(
+        "--renderer", choices=("auto", "egl", "tiny"), default="auto", help="front view: auto = EGL if it starts"
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_export)
 

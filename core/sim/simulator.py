@@ -99,12 +99,13 @@ class Simulator:
         seed: int = 0,
         odom_noise: OdomNoise | None = None,
         spawn: Pose2D | None = None,
-        renderer: str = "tiny",
+        renderer: str | render_choice.RendererChoice = "tiny",
     ) -> None:
         """``renderer`` draws :meth:`camera_image`: "tiny" (TinyRenderer, lit, no shadows), "egl"
         (the EGL plugin, lit and shadowed) or "auto" (EGL where it works here). A choice that
         cannot start falls back to TinyRenderer; :attr:`renderer` says which is in use and
-        :attr:`render_notice` why it is not the one asked for.
+        :attr:`render_notice` why it is not the one asked for. A :class:`RendererChoice` already
+        made by :func:`core.sim.renderer.choose` (probed) is used as it is.
         """
         self.world = world
         self.seed = seed
@@ -117,7 +118,8 @@ class Simulator:
         self._motor_set = False
         self._box_ids: dict[int, str] = {}
         start = spawn or world.spawn
-        choice = render_choice.choose(renderer)  # a probe in a child process, before this client exists
+        # A probe in a child process (once per process), before this client exists.
+        choice = renderer if isinstance(renderer, render_choice.RendererChoice) else render_choice.choose(renderer)
         with quiet_fds():
             self.client = p.connect(p.DIRECT)
             cid = self.client

@@ -283,15 +283,25 @@ class _FrontFrames:
     """
 
     def __init__(
-        self, world: World, world_ref: str, render_size: tuple[int, int], workers: int, poses: list[np.ndarray]
+        self,
+        world: World,
+        world_ref: str,
+        render_size: tuple[int, int],
+        workers: int,
+        poses: list[np.ndarray],
+        renderer: Any = None,
     ) -> None:
         import subprocess
         import tempfile
         import threading
 
+        from core.sim.renderer import RendererChoice
+
+        self.renderer = renderer if renderer is not None else RendererChoice("tiny")  # render: the choice, probed
         self.world = world
         self.render_size = render_size
         self.failed: str | None = None
+        self.rendered = 0
         self._local: Any = None
         self._procs: list[Any] = []
         self._queues: list[queue.Queue[np.ndarray | None]] = []
@@ -311,7 +321,7 @@ class _FrontFrames:
             np.save(path, np.concatenate(mine) if mine else np.empty((0, 3)))
             errors = open(Path(self._tmp.name) / f"stderr_{k}.txt", "wb")  # noqa: SIM115 - closed with the dir
             proc = subprocess.Popen(
-                _worker_command(world_ref, w, h, path),
+                _worker_command(world_ref, w, h, path, self.renderer.name),
                 stdout=subprocess.PIPE,
                 stderr=errors,
                 stdin=subprocess.DEVNULL,
@@ -339,8 +349,9 @@ class _FrontFrames:
                         self._stop()  # the other workers' frames would now come out of order
                 if image is None:
                     if self._local is None:
-                        self._local = FrontCamera(self.world, *self.render_size)
+                        self._local = FrontCamera(self.world, *self.render_size, self.renderer)
                     image = self._local.render(*map(float, pose))
+                self.rendered += 1
                 yield image
 
     def _why(self, k: int) -> str:
@@ -372,11 +383,11 @@ class _FrontFrames:
             self._local.close()
 
 
-def _worker_command(world_ref: str, width: int, height: int, poses: Path) -> list[str]:
+def _worker_command(world_ref: str, width: int, height: int, poses: Path, renderer: str = "tiny") -> list[str]:
     """The command line of one front-view render worker (see core.stimuli.render.serve_front)."""
     import sys
 
-    return [sys.executable, "-m", "core.stimuli.render", world_ref, str(width), str(height), str(poses)]
+    return [sys.executable, "-m", "core.stimuli.render", world_ref, str(width), str(height), str(poses), renderer]
 
 
 def _pump(stream: Any, nbytes: int, shape: tuple[int, int, int], q: queue.Queue[np.ndarray | None]) -> None:
@@ -400,17 +411,21 @@ def export(
     *,
     llm: str = "rules",
     tail: float = 2.0,
-    front_scale: float = 0.5,
+    front_scale: float = 1.0,
     workers: int = 2,
+    renderer: str = "auto",
+    burn_in: bool = False,
 ) -> dict[str, Any]:
     """Export every task of the recording ``src`` as stimuli under ``out_dir`` (see the module doc).
 
     ``frames`` are the explanation frames to write words for; ``fps`` and ``size`` (even width
     and height) are the videos'. ``progress(done, total, label)`` is called as frames are
     encoded. ``llm`` is the narrator for the re-narrated frames; ``tail`` the seconds shown past
-    a goal's end; ``front_scale`` the front camera's render size relative to ``size`` (upscaled
-    bilinearly: TinyRenderer costs grow with the pixel count); ``workers`` the processes that
-    render the front view (0: all in this process).
+    a goal's end; ``front_scale`` the front camera's render size relative to ``size`` (1: native,
+    the default; less is upscaled bilinearly); ``workers`` the processes that render the front
+    view (0: all in this process); ``renderer`` the front camera's ("auto": EGL where it starts,
+    see core.sim.renderer; the manifest names the one used); ``burn_in`` also writes each framed
+    item's videos with its subtitles drawn in (``<frame>/plan_view.mp4``, ``<frame>/front_view.mp4``).
 
     Returns the top-level manifest plus ``out_dir`` and ``timings``.
 
@@ -507,10 +522,17 @@ def export(
         max(16, 2 * round(height * front_scale / 2)),
     )
     front = None
+    choice = None
     if world is not None and plans:
-        front = _FrontFrames(world, world_ref, render_size, workers, [poses for _, _, poses in plans])
+        from core.sim.renderer import choose  # render: EGL where it starts, the choice named in the manifest
+
+        choice = choose(renderer)
+        if choice.notice:
+            notes.append(choice.notice)
+        front = _FrontFrames(world, world_ref, render_size, workers, [poses for _, _, poses in plans], choice)
     plan_view = PlanView((width, height), world, rec.grid, _extent(rec))
     task_entries = []
+    sheet_rows: list[tuple[str, Any, Any]] = []  # render: the contact sheet, a frame of each view per task
     timing = {"plan_s": 0.0, "front_s": 0.0}
     try:
         for task, times, poses in plans:
@@ -524,6 +546,9 @@ def export(
             plan_writer = VideoWriter(folder / "plan_view.mp4", fps, (width, height))
             front_writer = VideoWriter(folder / "front_view.mp4", fps, (width, height)) if front else None
             front_iter = front.frames(poses) if front else None
+            burned = (
+                _burn_in_writers(folder, want, chats, task, fps, (width, height), front is not None) if burn_in else []
+            )
             current_plan: Any = None
             canvas: Any = None
             for k, t in enumerate(times):
@@ -537,16 +562,30 @@ def export(
                     plan_view.trail(canvas, trail_pts[k - 1 : k + 1])
                 img = canvas.copy()
                 plan_view.robot(img, *map(float, poses[k]))
-                plan_writer.write(np.asarray(img))
+                plan_rgb = np.asarray(img)
+                plan_writer.write(plan_rgb)
                 timing["plan_s"] += time.perf_counter() - t0
                 tick(f"task {task.index}/{len(tasks)}: plan view")
+                front_rgb = None
                 if front_iter is not None and front_writer is not None:
                     t0 = time.perf_counter()
-                    front_writer.write(next(front_iter))
+                    front_rgb = next(front_iter)
+                    front_writer.write(front_rgb)
                     timing["front_s"] += time.perf_counter() - t0
                     tick(f"task {task.index}/{len(tasks)}: front view")
+                for captions, plan_out, front_out in burned:  # render: --burn-in
+                    plan_out.write(captions.burn(plan_rgb, k / fps))
+                    if front_out is not None and front_rgb is not None:
+                        front_out.write(captions.burn(front_rgb, k / fps))
+                if k == len(times) // 2:
+                    label = f"Task {task.index}: {task.command or task.target} ({task.outcome})"
+                    sheet_rows.append((label, img, None if front_rgb is None else front_rgb.copy()))
             plan_frames = plan_writer.close()
             front_frames = front_writer.close() if front_writer else 0
+            for _, plan_out, front_out in burned:
+                plan_out.close()
+                if front_out is not None:
+                    front_out.close()
             if front_writer is None:
                 tick(f"task {task.index}/{len(tasks)}: no front view", len(times))
             final = canvas.copy() if canvas is not None else plan_view.base()
@@ -571,6 +610,8 @@ def export(
                 front_frames,
                 render_size if front else None,
                 world is not None,
+                choice.name if front and choice else None,
+                bool(burned),
             )
             task_entries.append(entry)
     except OSError as exc:
@@ -581,6 +622,10 @@ def export(
             if front.failed:
                 notes.append(f"{front.failed}; the rest was rendered in the main process")
 
+    if sheet_rows:  # render: the contact sheet
+        from core.stimuli.contact_sheet import contact_sheet
+
+        contact_sheet(sheet_rows, out_dir / "contact_sheet.png")
     total_s = time.perf_counter() - t_start
     n_frames = sum(len(t) for _, t, _ in plans)
     manifest = {
@@ -590,6 +635,9 @@ def export(
         "fps": fps,
         "size": [width, height],
         "front_render_size": list(render_size) if front else None,
+        "renderer": choice.name if front and choice else None,  # render: "egl" or "tiny"
+        "burn_in": bool(burn_in),
+        "contact_sheet": "contact_sheet.png" if sheet_rows else None,
         "session": session_files,
         "tasks": task_entries,
         "truncated": rec.truncated,
@@ -607,6 +655,7 @@ def export(
             "frames_per_view": n_frames,
             "plan_view_fps": n_frames / timing["plan_s"] if timing["plan_s"] else None,
             "front_view_wait_and_encode_s": timing["front_s"],
+            "front_frames_rendered": front.rendered if front is not None else 0,
             "overall_fps_per_view": n_frames / total_s if total_s else None,
         },
     }
@@ -616,6 +665,7 @@ def _clear_ours(folder: Path) -> None:
     """Remove what an earlier export wrote in ``folder`` (only our names), so the manifest lists no stale files."""
     names = ["plan_view.mp4", "front_view.mp4", "trajectory.png", "manifest.json"]
     names += [f"{f.value}/{n}" for f in Frame for n in ("transcript.json", "subtitles.srt", "subtitles.vtt")]
+    names += [f"{f.value}/{n}" for f in Frame for n in ("plan_view.mp4", "front_view.mp4")]  # render: burn-in
     for name in names:
         (folder / name).unlink(missing_ok=True)
 
@@ -708,17 +758,15 @@ def _write_task(
     front_frames: int,
     render_size: tuple[int, int] | None,
     has_world: bool,
+    renderer: str | None = None,
+    burned_in: bool = False,
 ) -> dict[str, Any]:
     """Write one task's transcripts, subtitles and manifest; returns its entry for the index."""
     items: dict[str, Any] = {"bare": {"plan_view": "plan_view.mp4"}}
     if front_frames:
         items["bare"]["front_view"] = "front_view.mp4"
     for frame in want:
-        lines = [
-            {**line, "video_t": round(float(line.get("t", 0.0)) - task.start, 6)}
-            for line in chats[frame.value][task.chat_start : task.chat_end]
-            if float(line.get("t", 0.0)) <= task.video_end + 1e-6
-        ]
+        lines = _task_lines(chats, frame, task)
         fdir = folder / frame.value
         _write_json(
             fdir / "transcript.json",
@@ -741,6 +789,10 @@ def _write_task(
             "subtitles_vtt": f"{frame.value}/subtitles.vtt",
             "utterances": sum(1 for line in lines if line.get("role") == "robot"),
         }
+        if burned_in:  # render: the same item with its subtitles drawn into the videos
+            items[frame.value]["burned_in"] = {
+                view: f"{frame.value}/{view}.mp4" for view in ("plan_view", "front_view") if view in items["bare"]
+            }
     duration = plan_frames / fps
     entry = {
         "index": task.index,
@@ -775,7 +827,12 @@ def _write_task(
             "pix_fmt": "yuv420p",
             "plan_view": {"file": "plan_view.mp4", "frames": plan_frames, "map": "world" if has_world else "/map"},
             "front_view": (
-                {"file": "front_view.mp4", "frames": front_frames, "render_size": list(render_size or size)}
+                {
+                    "file": "front_view.mp4",
+                    "frames": front_frames,
+                    "render_size": list(render_size or size),
+                    "renderer": renderer,
+                }
                 if front_frames
                 else None
             ),
@@ -794,6 +851,38 @@ def _write_task(
     }
     _write_json(folder / "manifest.json", manifest)
     return entry
+
+
+def _task_lines(chats: dict[str, list[dict[str, Any]]], frame: Frame, task: Task) -> list[dict[str, Any]]:
+    """The chat lines of ``task`` in ``frame`` shown in its videos, with their video times."""
+    return [
+        {**line, "video_t": round(float(line.get("t", 0.0)) - task.start, 6)}
+        for line in chats[frame.value][task.chat_start : task.chat_end]
+        if float(line.get("t", 0.0)) <= task.video_end + 1e-6
+    ]
+
+
+def _burn_in_writers(
+    folder: Path,
+    want: list[Frame],
+    chats: dict[str, list[dict[str, Any]]],
+    task: Task,
+    fps: int,
+    size: tuple[int, int],
+    with_front: bool,
+) -> list[tuple[Any, Any, Any]]:
+    """render: per frame, its captions and the writers of ``<frame>/plan_view.mp4`` (and front_view.mp4)."""
+    from core.stimuli.captions import Captions
+    from core.stimuli.render import VideoWriter
+
+    out = []
+    for frame in want:
+        (folder / frame.value).mkdir(parents=True, exist_ok=True)
+        captions = Captions(cues(_task_lines(chats, frame, task), task.start), size)
+        plan = VideoWriter(folder / frame.value / "plan_view.mp4", fps, size)
+        front = VideoWriter(folder / frame.value / "front_view.mp4", fps, size) if with_front else None
+        out.append((captions, plan, front))
+    return out
 
 
 __all__ = ["FORMAT", "ExportError", "Task", "cues", "export", "find_tasks", "srt", "vtt"]

@@ -3,14 +3,14 @@
 The plan view is drawn with Pillow from the world file (walls, furniture, labelled waypoints)
 or, for a world that is not shipped, from the recorded ``/map``; each frame adds the plan, the
 trail so far and the robot with its heading. The front view is the PyBullet camera of
-:meth:`core.sim.simulator.Simulator.camera_image`, rendered with the robot placed at the recorded pose.
+:meth:`core.sim.simulator.Simulator.camera_image`, rendered with the robot placed at the recorded
+pose, lit and shadowed by the EGL plugin where it starts (TinyRenderer, lit, where it does not:
+see :mod:`core.sim.renderer`), textured per object kind, at the video's own size.
 Videos are H.264 (libx264, yuv420p) written with PyAV.
 
-TinyRenderer is the cost: 17 ms a frame at 320x240 and 67 ms at 640x480 on an idle core of
-the 2-core development machine (35 and 145 ms when it is loaded), against ~10 ms to draw and
-encode a plan-view frame. So the export renders the front view at half the video size and
-upscales it with swscale (bilinear; the flat-shaded scene loses little), in worker processes
-(:func:`serve_front`) while the main process draws and encodes.
+The camera is the cost (tens of ms a frame against ~10 ms to draw and encode a plan-view
+frame), so the export renders the front view in worker processes (:func:`serve_front`) while
+the main process draws and encodes.
 """
 
 from __future__ import annotations
@@ -307,13 +307,19 @@ class PlanView:
 
 
 class FrontCamera:
-    """The robot's front camera in ``world``, rendered at any pose (its own PyBullet client)."""
+    """The robot's front camera in ``world``, rendered at any pose (its own PyBullet client).
 
-    def __init__(self, world: World, width: int, height: int) -> None:
+    ``renderer`` is as for :class:`core.sim.simulator.Simulator` ("auto": EGL where it starts);
+    :attr:`renderer` is the one in use, :attr:`render_notice` why it is not the one asked for.
+    """
+
+    def __init__(self, world: World, width: int, height: int, renderer: Any = "auto") -> None:
         from core.sim.simulator import Simulator
 
         self.width, self.height = int(width), int(height)
-        self.sim = Simulator(world)
+        self.sim = Simulator(world, renderer=renderer)
+        self.renderer: str = self.sim.renderer
+        self.render_notice: str | None = self.sim.render_notice
         import pybullet as p
 
         self._p = p
@@ -353,24 +359,27 @@ class FrontCamera:
 
 
 def serve_front(argv: Sequence[str]) -> int:
-    """The front-view render worker (``python -m core.stimuli.render WORLD WIDTH HEIGHT POSES.npy``).
+    """The front-view render worker (``python -m core.stimuli.render WORLD WIDTH HEIGHT POSES.npy [RENDERER]``).
 
     Renders each pose of the N x 3 array in ``POSES.npy`` and writes the RGB bytes of each
-    image (HEIGHT x WIDTH x 3) to stdout, in order. A separate process and not
+    image (HEIGHT x WIDTH x 3) to stdout, in order. RENDERER ("egl" or "tiny") is the parent's
+    choice, already probed there: the worker loads it without a probe of its own. A separate process and not
     multiprocessing's spawn: spawn re-runs the caller's main script, which breaks callers
     without a ``__main__`` guard.
     """
     import os
     import sys
 
+    from core.sim.renderer import RendererChoice
     from core.world import load_world
 
     world_ref, width, height, poses_path = argv[0], int(argv[1]), int(argv[2]), argv[3]
+    renderer = RendererChoice(argv[4] if len(argv) > 4 else "tiny")
     # Frames go to a private copy of stdout; anything a C library prints goes to stderr.
     out = os.fdopen(os.dup(1), "wb", buffering=0)
     os.dup2(2, 1)
     poses = np.load(poses_path)
-    camera = FrontCamera(load_world(world_ref), width, height)
+    camera = FrontCamera(load_world(world_ref), width, height, renderer)
     try:
         for x, y, yaw in poses:
             out.write(np.ascontiguousarray(camera.render(float(x), float(y), float(yaw))).tobytes())
