@@ -35,8 +35,10 @@ CHOICES = ("auto", "egl", "tiny")
 ENV_RENDERER = "MENTALIST_RENDERER"
 ENV_PLUGIN = "MENTALIST_EGL_PLUGIN"
 PROBE_TIMEOUT = 120.0  # s: the first EGL frame compiles llvmpipe's shaders (seconds on a busy machine)
-# Sunlight from high behind the camera's usual side: long, soft-edged shadows in front of furniture.
-LIGHT_DIRECTION = (0.45, -0.35, 1.0)
+# Sunlight from the south-east, high up. The EGL renderer takes this vector as the light's position
+# for its shadow map (a unit vector puts the light inside the furniture and casts no shadow), so it
+# is long; TinyRenderer normalises it.
+LIGHT_DIRECTION = (4.5, -3.5, 10.0)
 LIGHT_COLOR = (1.0, 0.97, 0.9)
 
 
@@ -124,6 +126,21 @@ def attach(client: int, choice: RendererChoice) -> RendererChoice:
     if pid < 0:
         return RendererChoice("tiny", f"EGL plugin {plugin} did not load; camera images drawn with TinyRenderer")
     return choice
+
+
+def warm_up(client: int, renderer: str) -> None:
+    """Draw the two throwaway frames after which the EGL renderer casts shadows.
+
+    Measured: an EGL client's first two images have no shadows at all, whatever their size, and
+    every later one has them; without this, the first frames of each render worker would differ
+    from the same poses drawn later (and the export would depend on how frames are split).
+    """
+    if renderer != "egl":
+        return
+    view = p.computeViewMatrix([0, 0, 1], [1, 0, 0], [0, 0, 1], physicsClientId=client)
+    proj = p.computeProjectionMatrixFOV(60, 1, 0.05, 10, physicsClientId=client)
+    for _ in range(2):
+        p.getCameraImage(8, 8, view, proj, physicsClientId=client, **camera_kwargs(renderer))
 
 
 def camera_kwargs(renderer: str) -> dict[str, object]:

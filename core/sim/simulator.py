@@ -158,6 +158,8 @@ class Simulator:
             p.setJointMotorControl2(
                 self.robot, j, p.VELOCITY_CONTROL, targetVelocity=0.0, force=WHEEL_TORQUE, physicsClientId=cid
             )
+        with quiet_fds():
+            render_choice.warm_up(cid, self.renderer)
         # Let the robot settle on its wheels before the clock starts.
         for _ in range(24):
             p.stepSimulation(physicsClientId=cid)
