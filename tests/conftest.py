@@ -17,6 +17,9 @@ from core.world import World, load_world
 # keep theirs in a folder of their own per process, never in the user's cache.
 os.environ["MENTALIST_CACHE_DIR"] = _CACHE = tempfile.mkdtemp(prefix="mentalist-test-cache-")
 atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
+# The renderer "auto" means TinyRenderer in the tests (no EGL start-up in every app and session
+# test); the tests of the lit front view ask for "egl" by name (tests/test_render.py).
+os.environ.setdefault("MENTALIST_RENDERER", "tiny")
 
 
 @functools.cache

@@ -84,7 +84,7 @@ def test_a_missing_plugin_falls_back_to_tinyrenderer_with_a_notice(monkeypatch: 
     from core.sim.simulator import Simulator
 
     monkeypatch.setenv(renderer.ENV_PLUGIN, "/nonexistent/eglRenderer.so")
-    with Simulator(load_world("small_house"), renderer="auto") as sim:
+    with Simulator(load_world("small_house"), renderer="egl") as sim:
         assert sim.renderer == "tiny"
         assert "EGL renderer unavailable" in sim.render_notice and "/nonexistent" in sim.render_notice
         assert sim.camera_image(64, 48).std() > 5  # TinyRenderer still draws the room
@@ -112,9 +112,12 @@ def test_egl_that_cannot_start_does_not_take_the_process_with_it() -> None:
     assert raw.returncode != 0 and "alive" not in raw.stdout
 
 
-def test_the_environment_can_force_tinyrenderer(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_environment_decides_what_auto_means(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(renderer.ENV_RENDERER, "tiny")
-    assert renderer.choose("egl") == renderer.RendererChoice("tiny")
+    assert renderer.choose("auto") == renderer.RendererChoice("tiny")
+    assert renderer.choose("egl") == renderer.RendererChoice("egl")
+    monkeypatch.setenv(renderer.ENV_RENDERER, "egl")
+    assert renderer.choose("auto") == renderer.RendererChoice("egl")
 
 
 def test_shipped_textures_are_what_the_seeded_generator_draws() -> None:

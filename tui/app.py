@@ -53,6 +53,7 @@ class AppConfig:
     speed: float = 1.0
     show_lidar: bool = False
     paused: bool = False  # start with the sim held (snapshot tests)
+    renderer: str = "auto"  # the camera pane's: EGL where it starts (core.sim.renderer)
 
 
 def recording_path(directory: Path, world: str) -> Path:
@@ -70,7 +71,9 @@ def build_session(config: AppConfig, backend: Backend | None = None) -> tuple[Se
 
     backend = backend or make_backend(config.llm)
     out = recording_path(config.recordings_dir, config.world) if config.record else None
-    core = build_core(config.world, seed=config.seed, frame=config.frame, backend=backend, out=out)
+    core = build_core(
+        config.world, seed=config.seed, frame=config.frame, backend=backend, out=out, renderer=config.renderer
+    )
     session = Session(core, realtime=config.realtime, speed=config.speed)
     session.paused = config.paused
     return session, out
@@ -250,7 +253,9 @@ class MentalistApp(App):
 
             path = recording_path(self.config.recordings_dir, self.world.name)
             path.parent.mkdir(parents=True, exist_ok=True)
-            meta = session_metadata(self.world.name, core.seed, core.frame.value, make_backend("rules"))
+            meta = session_metadata(
+                self.world.name, core.seed, core.frame.value, make_backend("rules"), renderer=core.robot.sim.renderer
+            )
             meta["language_backend"] = core.backend
             core.attach_recorder(Recorder(path, meta))
             self.recording = path

@@ -29,6 +29,7 @@ class RobotConfig:
     seed: int = 0
     odom_noise: OdomNoise = field(default_factory=OdomNoise)
     localization: bool = True
+    renderer: str = "tiny"  # the camera's: "tiny", "egl" or "auto" (core.sim.renderer)
 
 
 class Robot:
@@ -37,7 +38,9 @@ class Robot:
     def __init__(self, world: World, config: RobotConfig | None = None, *, costmap: Costmap | None = None) -> None:
         self.world = world
         self.config = config or RobotConfig()
-        self.sim = Simulator(world, seed=self.config.seed, odom_noise=self.config.odom_noise)
+        self.sim = Simulator(
+            world, seed=self.config.seed, odom_noise=self.config.odom_noise, renderer=self.config.renderer
+        )
         self.costmap = costmap or Costmap(world)
         self.navigator = Navigator(self.costmap)
         self.localizer = Localizer(self.costmap) if self.config.localization else None

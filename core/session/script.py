@@ -42,7 +42,13 @@ def _version(pkg: str) -> str:
 
 
 def session_metadata(
-    world: str, seed: int, frame: str, backend: Backend, scenario: str = "", policy: str = "fixed"
+    world: str,
+    seed: int,
+    frame: str,
+    backend: Backend,
+    scenario: str = "",
+    policy: str = "fixed",
+    renderer: str = "tiny",
 ) -> dict[str, str]:
     """The recording's metadata record: what a study needs to reproduce the session."""
     return {
@@ -55,6 +61,7 @@ def session_metadata(
         "language_model": backend.model,
         "language_model_sha256": backend.model_hash,
         "scenario": scenario,
+        "renderer": renderer,  # the camera's: "egl" or "tiny" (issue #16)
         "mentalist_version": _version("mentalist"),
         "pybullet_version": _version("pybullet"),
         "mcap_version": _version("mcap"),
@@ -72,19 +79,23 @@ def build_core(
     out: str | Path | None = None,
     transcript: str | Path | None = None,
     scenario: str = "",
+    renderer: str = "tiny",
 ) -> SessionCore:
-    """A session core with its recorder, ready to tick."""
+    """A session core with its recorder, ready to tick (``renderer``: the camera's, see core.sim.renderer)."""
+    from core.nav.robot import Robot, RobotConfig
     from core.recording.recorder import Recorder
     from core.session.session import FramePolicy
 
     world = load_world(world_name)
     policy = FramePolicy(frame, seed)
+    robot = Robot(world, RobotConfig(seed=seed, renderer=renderer))
     recorder = None
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        recorder = Recorder(
-            out, session_metadata(world.name, seed, policy.initial.value, backend, scenario, policy.mode)
+        meta = session_metadata(
+            world.name, seed, policy.initial.value, backend, scenario, policy.mode, robot.sim.renderer
         )
+        recorder = Recorder(out, meta)
     return SessionCore(
         world,
         interpreter=backend.interpreter,
@@ -95,6 +106,7 @@ def build_core(
         transcript=transcript,
         backend=backend.describe(),
         language=backend,
+        robot=robot,
     )
 
 

@@ -11,7 +11,7 @@ the cost TinyRenderer pays without them. Two of its habits decide the shape of t
   child process (``python -m core.sim.renderer``), and only a probe that drew an image lets the
   plugin into this process; otherwise TinyRenderer is used, with a notice saying why.
 
-``MENTALIST_RENDERER`` (``auto``, ``egl`` or ``tiny``) overrides the caller's choice;
+``MENTALIST_RENDERER`` (``auto``, ``egl`` or ``tiny``) decides what ``auto`` means;
 ``MENTALIST_EGL_PLUGIN`` names another plugin file (the tests use it to make EGL fail for real).
 """
 
@@ -63,7 +63,7 @@ def plugin_path() -> str | None:
 
 def _wanted(want: str) -> str:
     env = os.environ.get(ENV_RENDERER, "").strip().lower()
-    if env in CHOICES:
+    if want == "auto" and env in CHOICES:  # a renderer asked for by name is not overridden
         want = env
     if want not in CHOICES:
         raise ValueError(f"renderer must be one of {', '.join(CHOICES)}, got {want!r}")
