@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from core.stimuli.plan_layout import dashed_line, material_color
 from core.world import World
 
 Color = tuple[int, int, int]
@@ -39,6 +40,9 @@ TARGET: Color = (20, 150, 70)
 LABEL: Color = (40, 40, 40)
 WAYPOINT: Color = (120, 120, 120)
 ROBOT_RADIUS = 0.17  # m: about the Waffle's footprint (0.281 x 0.306 m)
+WAFFLE_LENGTH, WAFFLE_WIDTH = 0.281, 0.306  # m: the TurtleBot3 Waffle's footprint
+WAFFLE_CENTRE_X = -0.064  # m: the footprint's centre behind base_footprint (turtlebot3_description)
+SCALE_BAR_M = 1.0
 STILL_EPS = 1e-4  # m and rad: the front camera's pose grid; poses in one cell share an image
 
 
@@ -225,23 +229,77 @@ class PlanView:
         return self._ox + x * self.scale, self._oy - y * self.scale
 
     def _draw_world(self, draw: Any, world: World, labels: bool) -> None:
-        draw.rectangle([self.px(world.x_min, world.y_max), self.px(world.x_max, world.y_min)], fill=FLOOR)
+        floor = material_color(world, "floor")
+        floor = FLOOR if floor is None else tuple(int(0.35 * c + 0.65 * 250) for c in floor)
+        draw.rectangle([self.px(world.x_min, world.y_max), self.px(world.x_max, world.y_min)], fill=floor)
         for box in world.boxes:
             corners = [self.px(x, y) for x, y in box.corners()]
             if box.kind == "wall":
                 draw.polygon(corners, fill=WALL)
             else:
-                fill = tuple(int(255 * c) for c in box.color)
+                # The kind's material as a colour: the plan view matches the front view.
+                fill = material_color(world, box.kind) or tuple(int(255 * c) for c in box.color)
                 edge = tuple(int(0.6 * c) for c in fill)
                 draw.polygon(corners, fill=fill, outline=edge)
-        if not labels:
-            return
-        font = _font(max(9, min(14, int(self.height / 40))))
-        r = max(2.0, 0.08 * self.scale)
-        for wp in world.waypoints:
-            x, y = self.px(wp.pose.x, wp.pose.y)
+        self._scale_bar(draw)
+        if labels:
+            self._labels(draw, world)
+
+    def label_layout(self, world: World) -> list[Any]:
+        """Where each waypoint's label goes (see :mod:`core.stimuli.plan_layout`), in pixels."""
+        from core.stimuli.plan_layout import place_labels
+
+        font = self.label_font
+
+        def text_size(text: str) -> tuple[float, float]:
+            x0, y0, x1, y1 = font.getbbox(text)
+            return x1 - x0 + 4, y1 - y0 + 4
+
+        obstacles = []
+        for box in world.boxes:
+            pts = [self.px(x, y) for x, y in box.corners()]
+            xs, ys = [q[0] for q in pts], [q[1] for q in pts]
+            obstacles.append((min(xs), min(ys), max(xs), max(ys)))
+        markers = [(wp.name, *self.px(wp.pose.x, wp.pose.y)) for wp in world.waypoints]
+        obstacles.append(self.scale_bar_box)
+        return place_labels(markers, obstacles, (self.width, self.height), text_size, self.marker_radius)
+
+    @property
+    def label_font(self) -> Any:
+        return _font(max(8, min(14, int(self.height / 40))))
+
+    @property
+    def marker_radius(self) -> float:
+        return max(2.0, 0.08 * self.scale)
+
+    def _labels(self, draw: Any, world: World) -> None:
+        r = self.marker_radius
+        font = self.label_font
+        for label in self.label_layout(world):
+            x, y = label.anchor
             draw.ellipse([x - r, y - r, x + r, y + r], outline=WAYPOINT, width=1)
-            draw.text((x + r + 2, y), wp.name, fill=LABEL, font=font, anchor="lm")
+            x0, y0, x1, y1 = label.box
+            if label.leader:
+                tx, ty = min(max(x, x0), x1), min(max(y, y0), y1)  # the box point nearest the marker
+                draw.line([(x, y), (tx, ty)], fill=WAYPOINT, width=1)
+            draw.rectangle(label.box, fill=(255, 255, 255))
+            draw.text((x0 + 2, (y0 + y1) / 2), label.text, fill=LABEL, font=font, anchor="lm")
+
+    @property
+    def scale_bar_box(self) -> tuple[float, float, float, float]:
+        """The pixel box of the scale bar and its text (bottom left)."""
+        length = SCALE_BAR_M * self.scale
+        return (6.0, self.height - 26.0, 12.0 + max(length, 30.0), self.height - 4.0)
+
+    def _scale_bar(self, draw: Any) -> None:
+        x0, y0, _, y1 = self.scale_bar_box
+        length = SCALE_BAR_M * self.scale
+        y = y1 - 4
+        draw.rectangle(self.scale_bar_box, fill=(255, 255, 255))
+        draw.line([(x0 + 3, y), (x0 + 3 + length, y)], fill=LABEL, width=2)
+        for tx in (x0 + 3, x0 + 3 + length):
+            draw.line([(tx, y - 4), (tx, y)], fill=LABEL, width=1)
+        draw.text((x0 + 3, y0 + 1), f"{SCALE_BAR_M:g} m", fill=LABEL, font=_font(10))
 
     def _draw_grid(self, img: Any, grid: Any) -> Any:
         from PIL import Image
@@ -266,8 +324,8 @@ class PlanView:
 
         img = self.background.copy()
         draw = ImageDraw.Draw(img)
-        if len(plan) >= 2:
-            draw.line([self.px(x, y) for x, y in plan], fill=PLAN, width=2, joint="curve")
+        if len(plan) >= 2:  # dashed and thin: the plan; the trail is solid and thick
+            dashed_line(draw, [self.px(x, y) for x, y in plan], PLAN, width=2, dash=7.0, gap=5.0)
         if target is not None:
             x, y = self.px(*target)
             r = max(4.0, 0.18 * self.scale)
@@ -282,15 +340,34 @@ class PlanView:
             ImageDraw.Draw(img).line([self.px(x, y) for x, y in points], fill=TRAIL, width=3, joint="curve")
 
     def robot(self, img: Any, x: float, y: float, yaw: float, color: Color = ROBOT) -> None:
-        """Draw the robot (a disc with a heading line) onto ``img`` in place."""
+        """Draw the robot (the Waffle's footprint, to scale, with a heading arrow) onto ``img`` in place."""
         from PIL import ImageDraw
 
         draw = ImageDraw.Draw(img)
-        cx, cy = self.px(x, y)
-        r = max(4.0, ROBOT_RADIUS * self.scale)
-        draw.ellipse([cx - r, cy - r, cx + r, cy + r], fill=color, outline=(255, 255, 255), width=1)
-        hx, hy = cx + 1.6 * r * math.cos(yaw), cy - 1.6 * r * math.sin(yaw)
-        draw.line([(cx, cy), (hx, hy)], fill=(255, 255, 255), width=max(2, int(r / 3)))
+        c, s = math.cos(yaw), math.sin(yaw)
+        # Never smaller than a few pixels, so that a large map still shows where it is.
+        k = max(1.0, 14.0 / max(WAFFLE_LENGTH * self.scale, 1e-6))
+        hl, hw = k * WAFFLE_LENGTH / 2, k * WAFFLE_WIDTH / 2
+        cx = WAFFLE_CENTRE_X * k
+
+        def world(u: float, v: float) -> tuple[float, float]:
+            return self.px(x + c * u - s * v, y + s * u + c * v)
+
+        body = [world(cx + du, dv) for du, dv in ((-hl, -hw), (hl, -hw), (hl, hw), (-hl, hw))]
+        draw.polygon(body, fill=color, outline=tuple(int(0.4 * v) for v in color), width=1)
+        tip, left, right = world(cx + hl * 2.0, 0.0), world(cx, hw * 0.7), world(cx, -hw * 0.7)
+        draw.polygon([tip, left, right], fill=(255, 255, 255))
+
+    def timestamp(self, img: Any, t: float) -> None:
+        """The video time at the top right (the plan view's optional clock)."""
+        from PIL import ImageDraw
+
+        draw = ImageDraw.Draw(img)
+        font = _font(max(10, min(16, int(self.height / 32))))
+        text = f"{t:5.1f} s"
+        box = draw.textbbox((self.width - 8, 6), text, font=font, anchor="ra")
+        draw.rectangle([box[0] - 4, box[1] - 3, box[2] + 4, box[3] + 3], fill=(255, 255, 255))
+        draw.text((self.width - 8, 6), text, fill=LABEL, font=font, anchor="ra")
 
     def caption(self, img: Any, text: str) -> None:
         """A one-line caption at the top left (for the trajectory figure, not the stimuli)."""
