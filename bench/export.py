@@ -29,15 +29,18 @@ def _scenario(quick: bool) -> dict:
     }
 
 
-def _camera_ms(sizes: list[tuple[int, int]], n: int) -> dict[tuple[int, int], float]:
-    """Median TinyRenderer time per front-camera image at each size, the robot moving."""
+def _camera_ms(sizes: list[tuple[int, int]], n: int, renderer: str = "tiny") -> dict[tuple[int, int], float]:
+    """Median time per front-camera image at each size with ``renderer``, the robot moving (start-up not counted)."""
     from core.stimuli.render import FrontCamera
     from core.world import load_world
 
     world = load_world("small_house")
     out = {}
     for w, h in sizes:
-        camera = FrontCamera(world, w, h)
+        camera = FrontCamera(world, w, h, renderer)
+        if camera.renderer != renderer:
+            camera.close()
+            continue  # EGL did not start here: no figure rather than TinyRenderer's under EGL's name
         times = []
         try:
             for i in range(n):
@@ -67,17 +70,21 @@ def bench_export(quick: bool = False) -> list[Figure]:
     frames = int(result["timings"]["frames_per_view"])
     per_minute = wall * 60.0 / duration if duration else float("nan")
     figures = []
+    lit = f"{result.get('renderer')} front view"
     if quick:
-        figures.append(figure(GROUP, f"export {duration:.0f} s task (both views, 640x480)", wall, "s"))
+        figures.append(figure(GROUP, f"export {duration:.0f} s task (both views, 640x480, {lit})", wall, "s"))
         figures.append(figure(GROUP, "export time scaled to a 1-min task", per_minute, "s", "< 30"))
     else:
-        figures.append(figure(GROUP, f"export 1-min task ({duration:.0f} s, both views, 640x480)", wall, "s", "< 30"))
+        figures.append(
+            figure(GROUP, f"export 1-min task ({duration:.0f} s, both views, 640x480, {lit})", wall, "s", "< 15")
+        )
     figures.append(figure(GROUP, "frames/s per view (both views at once)", frames / wall, "fps"))
     plan_fps = result["timings"].get("plan_view_fps")
     if plan_fps:
         figures.append(figure(GROUP, "plan view draw+encode alone", plan_fps, "fps"))
-    for (w, h), ms in _camera_ms([(320, 240), (640, 480)], 5 if quick else 20).items():
-        figures.append(figure(GROUP, f"front camera render {w}x{h} (TinyRenderer)", ms, "ms"))
+    for renderer, name in (("egl", "EGL, lit and shadowed"), ("tiny", "TinyRenderer, lit")):
+        for (w, h), ms in _camera_ms([(320, 240), (640, 480)], 5 if quick else 20, renderer).items():
+            figures.append(figure(GROUP, f"front camera render {w}x{h} ({name})", ms, "ms"))
     return figures
 
 

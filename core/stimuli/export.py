@@ -415,6 +415,7 @@ def export(
     workers: int = 2,
     renderer: str = "auto",
     burn_in: bool = False,
+    plan_clock: bool = False,
 ) -> dict[str, Any]:
     """Export every task of the recording ``src`` as stimuli under ``out_dir`` (see the module doc).
 
@@ -425,7 +426,8 @@ def export(
     the default; less is upscaled bilinearly); ``workers`` the processes that render the front
     view (0: all in this process); ``renderer`` the front camera's ("auto": EGL where it starts,
     see core.sim.renderer; the manifest names the one used); ``burn_in`` also writes each framed
-    item's videos with its subtitles drawn in (``<frame>/plan_view.mp4``, ``<frame>/front_view.mp4``).
+    item's videos with its subtitles drawn in (``<frame>/plan_view.mp4``, ``<frame>/front_view.mp4``);
+    ``plan_clock`` draws the video time on the plan view.
 
     Returns the top-level manifest plus ``out_dir`` and ``timings``.
 
@@ -562,6 +564,8 @@ def export(
                     plan_view.trail(canvas, trail_pts[k - 1 : k + 1])
                 img = canvas.copy()
                 plan_view.robot(img, *map(float, poses[k]))
+                if plan_clock:  # render: the optional time stamp
+                    plan_view.timestamp(img, k / fps)
                 plan_rgb = np.asarray(img)
                 plan_writer.write(plan_rgb)
                 timing["plan_s"] += time.perf_counter() - t0
