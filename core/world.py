@@ -109,7 +109,7 @@ class World:
         return tuple(w.id for w in self.waypoints)
 
     def material(self, kind: str) -> str | None:
-        """The material (a name in ``worlds/materials.toml``) of this kind of object, or None: flat colour."""
+        """The material (a name in ``worlds/textures/materials.toml``) of this kind, or None: flat colour."""
         return dict(self.materials).get(kind)
 
 
@@ -279,8 +279,8 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
 
 
 def _materials(f: _Fields) -> tuple[tuple[str, str], ...]:
-    """The [materials] table: object kind (or "floor") = a material named in ``worlds/materials.toml``."""
-    known = set(read_toml(_worlds_dir() / "materials.toml", WorldError, "materials file"))
+    """The [materials] table: object kind (or "floor") = a material named in ``worlds/textures/materials.toml``."""
+    known = set(read_toml(_worlds_dir() / "textures" / "materials.toml", WorldError, "materials file"))
     out = []
     for kind in f.table:
         name = f.get(kind, str)

@@ -2,7 +2,7 @@
 
 PyBullet's box shape maps the whole texture onto every face, stretched; a bookcase 2 m long
 would show giant books. So each box becomes an OBJ mesh whose faces are cut into cells of the
-material's size, each cell mapped to one column of the atlas (see ``worlds/materials.toml``),
+material's size, each cell mapped to one column of the atlas (see ``worlds/textures/materials.toml``),
 the column picked from the box's name so that neighbouring cells differ but the same world
 always looks the same. TinyRenderer cannot wrap texture coordinates, so they stay in [0, 1].
 The EGL plugin does not take meshes given as vertex lists, so they go through OBJ files,

@@ -1,6 +1,6 @@
 """Material textures, drawn from a seed: book spines, wood, planks, tiles, plaster, fabric, appliances.
 
-Each material of ``worlds/materials.toml`` names a pattern, a seed, a base colour and the size of
+Each material of ``worlds/textures/materials.toml`` names a pattern, a seed, a base colour and the size of
 one atlas column; :func:`draw` makes its texture (4 columns side by side, see that file) with
 numpy and a generator seeded by the material's seed alone, so the same numbers give the same
 pixels on any machine. The textures ship as PNGs in ``worlds/textures/``; ``python -m
@@ -47,12 +47,13 @@ def textures_dir() -> Path:
 
 
 def library_path() -> Path:
-    return Path(str(resources.files("worlds"))) / "materials.toml"
+    # Beside the textures, not among the world files (each *.toml in worlds/ is a world).
+    return textures_dir() / "materials.toml"
 
 
 @cache
 def library() -> dict[str, Material]:
-    """The materials of ``worlds/materials.toml`` by name (a WorldError names a bad field)."""
+    """The materials of ``worlds/textures/materials.toml`` by name (a WorldError names a bad field)."""
     path = library_path()
     data = read_toml(path, WorldError, "materials file")
     out = {}
