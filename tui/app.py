@@ -53,6 +53,7 @@ class AppConfig:
     speed: float = 1.0
     show_lidar: bool = False
     paused: bool = False  # start with the sim held (snapshot tests)
+    renderer: str = "auto"  # the camera pane's: EGL where it starts (core.sim.renderer)
 
 
 def app_session(config: AppConfig, backend: LanguageBackend | None = None) -> tuple[Session, Path | None]:
@@ -67,6 +68,7 @@ def app_session(config: AppConfig, backend: LanguageBackend | None = None) -> tu
         realtime=config.realtime,
         speed=config.speed,
         paused=config.paused,
+        renderer=config.renderer,
     )
     return build_session(session_config, backend), out
 
@@ -240,7 +242,7 @@ class MentalistApp(App):
             self.recording = None
         else:
             path = recording_path(self.config.recordings_dir, self.world.name)
-            start_recording(self.session.core, path)
+            start_recording(self.session.core, path)  # the metadata names the camera's renderer too
             self.recording = path
             self.notify(f"recording to {path}")
 

@@ -74,6 +74,7 @@ def run_script(
         scenario=scenario.name,
         realtime=not fast,
         wait_for_model=fast,
+        renderer="tiny",  # a scripted run draws no camera pane: no EGL start-up for it
     )
     session = build_session(config)
     core = session.core

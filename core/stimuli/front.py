@@ -12,11 +12,14 @@ import sys
 import tempfile
 import threading
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from core.world import World
+
+if TYPE_CHECKING:  # core.sim.renderer loads pybullet: only when a front view is made
+    from core.sim.renderer import RendererChoice
 
 FRONT_BLOCK = 10  # frames a render worker does in one go (blocks alternate between workers)
 QUEUE_FRAMES = 60  # front frames a worker may render ahead of the encoder (bounds the memory)
@@ -32,11 +35,22 @@ class FrontFrames:
     """
 
     def __init__(
-        self, world: World, world_ref: str, render_size: tuple[int, int], workers: int, poses: list[np.ndarray]
+        self,
+        world: World,
+        world_ref: str,
+        render_size: tuple[int, int],
+        workers: int,
+        poses: list[np.ndarray],
+        renderer: RendererChoice | None = None,
     ) -> None:
+        from core.sim.renderer import RendererChoice
+
+        # render: the renderer choice, already probed (core.sim.renderer.choose); the workers get its name.
+        self.renderer = renderer if renderer is not None else RendererChoice("tiny")
         self.world = world
         self.render_size = render_size
         self.failed: str | None = None
+        self.rendered = 0  # front frames drawn so far (by the workers or here)
         self._local: Any = None
         self._procs: list[Any] = []
         self._queues: list[queue.Queue[np.ndarray | None]] = []
@@ -56,7 +70,7 @@ class FrontFrames:
             np.save(path, np.concatenate(mine) if mine else np.empty((0, 3)))
             errors = open(Path(self._tmp.name) / f"stderr_{k}.txt", "wb")  # noqa: SIM115 - closed with the dir
             proc = subprocess.Popen(
-                _worker_command(world_ref, w, h, path),
+                _worker_command(world_ref, w, h, path, self.renderer.name),
                 stdout=subprocess.PIPE,
                 stderr=errors,
                 stdin=subprocess.DEVNULL,
@@ -84,8 +98,9 @@ class FrontFrames:
                         self._stop()  # the other workers' frames would now come out of order
                 if image is None:
                     if self._local is None:
-                        self._local = FrontCamera(self.world, *self.render_size)
+                        self._local = FrontCamera(self.world, *self.render_size, self.renderer)
                     image = self._local.render(*map(float, pose))
+                self.rendered += 1
                 yield image
 
     def _why(self, k: int) -> str:
@@ -117,9 +132,9 @@ class FrontFrames:
             self._local.close()
 
 
-def _worker_command(world_ref: str, width: int, height: int, poses: Path) -> list[str]:
+def _worker_command(world_ref: str, width: int, height: int, poses: Path, renderer: str = "tiny") -> list[str]:
     """The command line of one front-view render worker (see core.stimuli.render.serve_front)."""
-    return [sys.executable, "-m", "core.stimuli.render", world_ref, str(width), str(height), str(poses)]
+    return [sys.executable, "-m", "core.stimuli.render", world_ref, str(width), str(height), str(poses), renderer]
 
 
 def _pump(stream: Any, nbytes: int, shape: tuple[int, int, int], q: queue.Queue[np.ndarray | None]) -> None:

@@ -110,4 +110,17 @@ def find_tasks(chat: Sequence[dict[str, Any]], events: Sequence[dict[str, Any]],
     return tasks
 
 
-__all__ = ["Task", "find_tasks"]
+def task_lines(chat: Sequence[dict[str, Any]], task: Task) -> list[dict[str, Any]]:
+    """The lines of one frame's ``chat`` that ``task``'s videos show, each with its ``video_t``.
+
+    One list for the transcript, the subtitle files and the burned-in captions alike, so that
+    they say the same words at the same times.
+    """
+    return [
+        {**line, "video_t": round(float(line.get("t", 0.0)) - task.start, 6)}
+        for line in chat[task.chat_start : task.chat_end]
+        if float(line.get("t", 0.0)) <= task.video_end + 1e-6
+    ]
+
+
+__all__ = ["Task", "find_tasks", "task_lines"]
