@@ -17,12 +17,14 @@ def test_a_built_session_records_its_world_seed_drawn_frame_and_backend(tmp_path
     core = session.core
     drawn = FramePolicy("draw", 5).initial
     assert core.frame == drawn and core.policy.mode == "drawn"
+    renderer = core.robot.sim.renderer  # "auto" is TinyRenderer in the tests (conftest)
     core.close()
     meta = inspect(out)["metadata"]
     recorded = (meta["world"], meta["seed"], meta["frame"], meta["frame_policy"])
     assert recorded == ("small_house", "5", drawn.value, "drawn")
     assert (meta["language_backend"], meta["language_model"], meta["language_model_sha256"]) == ("rules", "", "")
     assert meta["scenario"] == "s1" and meta["frames"] == "intentional,teleological,mechanistic"
+    assert meta["renderer"] == renderer == "tiny"  # the camera's renderer, as the robot has it
 
 
 def test_the_config_sets_pacing_and_a_fast_runs_model_timeouts():
@@ -55,8 +57,8 @@ def test_a_recording_started_later_begins_in_the_current_frame(tmp_path):
     assert recording_path(tmp_path / "sub", "bookstore") != path  # never a file that exists
     core.close()
     meta = inspect(path)["metadata"]
-    recorded = (meta["frame"], meta["frame_policy"], meta["scenario"], meta["seed"])
-    assert recorded == ("mechanistic", "fixed", "later", "1")
+    recorded = (meta["frame"], meta["frame_policy"], meta["scenario"], meta["seed"], meta["renderer"])
+    assert recorded == ("mechanistic", "fixed", "later", "1", "tiny")
 
 
 def test_the_view_shows_what_the_core_holds_while_driving():
