@@ -19,6 +19,7 @@ from pathlib import Path
 from core.language.backends import make_backend
 from core.language.interfaces import LanguageBackend
 from core.language.types import Frame
+from core.nav.robot import Robot, RobotConfig
 from core.recording.interfaces import SessionRecorder
 from core.session.cycle import SessionCore
 from core.session.policy import FramePolicy
@@ -46,6 +47,7 @@ class SessionConfig:
     # A fast scripted run waits for the model anyway: its calls get FAST_TIMEOUT and a cold
     # prompt is waited for rather than answered by the rules.
     wait_for_model: bool = False
+    renderer: str = "auto"  # the camera's: "auto" (EGL where it starts), "egl" or "tiny" (core.sim.renderer)
 
 
 def build_session(config: SessionConfig, backend: LanguageBackend | None = None) -> Session:
@@ -62,10 +64,18 @@ def build_session(config: SessionConfig, backend: LanguageBackend | None = None)
         backend = make_backend(config.llm, **(timeouts if config.wait_for_model else {}))
     if config.wait_for_model:
         _wait_for_cold_prompts(backend)
+    # The robot first: its camera's renderer (EGL may fall back to TinyRenderer) is in the metadata.
+    robot = Robot(world, RobotConfig(seed=config.seed, renderer=config.renderer))
     recorder = None
     if config.record_to is not None:
         meta = recording_metadata(
-            world.name, config.seed, policy.initial, policy.mode, backend, scenario=config.scenario
+            world.name,
+            config.seed,
+            policy.initial,
+            policy.mode,
+            backend,
+            scenario=config.scenario,
+            renderer=robot.sim.renderer,
         )
         recorder = _open_recorder(Path(config.record_to), meta)
     core = SessionCore(
@@ -75,6 +85,7 @@ def build_session(config: SessionConfig, backend: LanguageBackend | None = None)
         frame=config.frame,
         recorder=recorder,
         transcript=config.transcript,
+        robot=robot,
     )
     session = Session(core, realtime=config.realtime, speed=config.speed)
     session.paused = config.paused
@@ -92,8 +103,12 @@ def build_core(
     out: str | Path | None = None,
     transcript: str | Path | None = None,
     scenario: str = "",
+    renderer: str = "tiny",
 ) -> SessionCore:
-    """The core of :func:`build_session` alone, for code that ticks it itself (tests, benchmarks)."""
+    """The core of :func:`build_session` alone, for code that ticks it itself (tests, benchmarks).
+
+    ``renderer`` is the camera's (see core.sim.renderer); TinyRenderer unless asked.
+    """
     config = SessionConfig(
         world,
         seed,
@@ -101,18 +116,25 @@ def build_core(
         record_to=Path(out) if out is not None else None,
         transcript=Path(transcript) if transcript is not None else None,
         scenario=scenario,
+        renderer=renderer,
     )
     return build_session(config, backend).core
 
 
 def recording_metadata(
-    world: str, seed: int, frame: Frame, policy: str, backend: LanguageBackend, scenario: str = ""
+    world: str,
+    seed: int,
+    frame: Frame,
+    policy: str,
+    backend: LanguageBackend,
+    scenario: str = "",
+    renderer: str = "tiny",
 ) -> dict[str, str]:
     """The recording's metadata record: what a study needs to reproduce the session.
 
     ``frame`` is the frame the recording starts in and ``policy`` how the session's frame was
     chosen (fixed or drawn); the language backend, its model and the model's sha256 are the
-    session's own.
+    session's own; ``renderer`` is the one the robot's camera uses ("egl" or "tiny").
     """
     return {
         "world": world,
@@ -124,6 +146,7 @@ def recording_metadata(
         "language_model": backend.model,
         "language_model_sha256": backend.model_hash,
         "scenario": scenario,
+        "renderer": renderer,  # the camera's: "egl" or "tiny" (issue #16)
         "mentalist_version": _version("mentalist"),
         "pybullet_version": _version("pybullet"),
         "mcap_version": _version("mcap"),
@@ -134,7 +157,15 @@ def recording_metadata(
 
 def start_recording(core: SessionCore, path: Path, scenario: str = "") -> None:
     """Start recording a running session to ``path``, with the metadata its own backend gives."""
-    meta = recording_metadata(core.world.name, core.seed, core.frame, core.policy.mode, core.language, scenario)
+    meta = recording_metadata(
+        core.world.name,
+        core.seed,
+        core.frame,
+        core.policy.mode,
+        core.language,
+        scenario,
+        renderer=core.robot.sim.renderer,
+    )
     core.attach_recorder(_open_recorder(path, meta))
 
 

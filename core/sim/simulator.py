@@ -16,7 +16,9 @@ from importlib import resources
 import numpy as np
 
 from core.geometry import wrap_angle
+from core.sim import renderer as render_choice
 from core.sim.quiet import quiet_fds
+from core.sim.visuals import Visuals
 
 with quiet_fds():
     import pybullet as p
@@ -98,7 +100,14 @@ class Simulator:
         seed: int = 0,
         odom_noise: OdomNoise | None = None,
         spawn: Pose2D | None = None,
+        renderer: str | render_choice.RendererChoice = "tiny",
     ) -> None:
+        """``renderer`` draws :meth:`camera_image`: "tiny" (TinyRenderer, lit, no shadows), "egl"
+        (the EGL plugin, lit and shadowed) or "auto" (EGL where it works here). A choice that
+        cannot start falls back to TinyRenderer; :attr:`renderer` says which is in use and
+        :attr:`render_notice` why it is not the one asked for. A :class:`RendererChoice` already
+        made by :func:`core.sim.renderer.choose` (probed) is used as it is.
+        """
         self.world = world
         self.seed = seed
         self.odom_noise = odom_noise if odom_noise is not None else OdomNoise()
@@ -110,21 +119,24 @@ class Simulator:
         self._motor_set = False
         self._box_ids: dict[int, str] = {}
         start = spawn or world.spawn
+        # A probe in a child process (once per process), before this client exists.
+        choice = renderer if isinstance(renderer, render_choice.RendererChoice) else render_choice.choose(renderer)
         with quiet_fds():
             self.client = p.connect(p.DIRECT)
             cid = self.client
+            # The plugin must be in the client before any body: bodies made earlier are not drawn.
+            choice = render_choice.attach(cid, choice)
+            self.renderer: str = choice.name
+            self.render_notice: str | None = choice.notice
+            self._visuals = Visuals(cid, world)
             p.setGravity(0, 0, -9.81, physicsClientId=cid)
             p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=1, physicsClientId=cid)
             plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
-            # A plane has no visual in the TinyRenderer: a thin floor slab gives the camera a floor.
-            floor = p.createVisualShape(
-                p.GEOM_BOX,
-                halfExtents=[world.width / 2 + 1, world.height / 2 + 1, 0.005],
-                visualFramePosition=[(world.x_min + world.x_max) / 2, (world.y_min + world.y_max) / 2, -0.005],
-                rgbaColor=[0.72, 0.68, 0.6, 1.0],
-                physicsClientId=cid,
-            )
+            # A plane has no visual in the TinyRenderer: a floor mesh (or slab) gives the camera a floor.
+            floor, floor_tex = self._visuals.floor()
             self._plane = p.createMultiBody(0, plane, floor, physicsClientId=cid)
+            if floor_tex is not None:
+                p.changeVisualShape(self._plane, -1, textureUniqueId=floor_tex, physicsClientId=cid)
             p.changeDynamics(self._plane, -1, lateralFriction=1.0, physicsClientId=cid)
             for box in world.boxes:
                 self.add_obstacle(box)
@@ -147,6 +159,8 @@ class Simulator:
             p.setJointMotorControl2(
                 self.robot, j, p.VELOCITY_CONTROL, targetVelocity=0.0, force=WHEEL_TORQUE, physicsClientId=cid
             )
+        with quiet_fds():
+            render_choice.warm_up(cid, self.renderer)
         # Let the robot settle on its wheels before the clock starts.
         for _ in range(24):
             p.stepSimulation(physicsClientId=cid)
@@ -181,7 +195,7 @@ class Simulator:
         cid = self.client
         half = [box.sx / 2, box.sy / 2, box.sz / 2]
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
-        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[*box.color, 1.0], physicsClientId=cid)
+        vis, texture = self._visuals.box(box)
         body = p.createMultiBody(
             0,
             col,
@@ -191,6 +205,8 @@ class Simulator:
             physicsClientId=cid,
         )
         self._box_ids[body] = box.name
+        if texture is not None:
+            p.changeVisualShape(body, -1, textureUniqueId=texture, physicsClientId=cid)
 
     # ---- actuation -------------------------------------------------------
     def set_cmd_vel(self, linear: float, angular: float) -> tuple[float, float]:
@@ -316,7 +332,7 @@ class Simulator:
         view = p.computeViewMatrix(eye, target, [0, 0, 1], physicsClientId=self.client)
         proj = p.computeProjectionMatrixFOV(vfov, aspect, 0.02, 30.0, physicsClientId=self.client)
         _, _, rgba, _, _ = p.getCameraImage(
-            width, height, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=self.client
+            width, height, view, proj, physicsClientId=self.client, **render_choice.camera_kwargs(self.renderer)
         )
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3]
 

@@ -27,7 +27,8 @@ A recording cut short is exported as far as its damage: its last task ends there
 This module drives the export; its parts are :mod:`core.stimuli.tasks` (finding the tasks),
 :mod:`core.stimuli.recorded` (what is read of the recording), :mod:`core.stimuli.subtitles`,
 :mod:`core.stimuli.manifest` (per-task files and manifests), :mod:`core.stimuli.front` (the
-front-view render workers) and :mod:`core.stimuli.render` (drawing and encoding).
+front-view render workers), :mod:`core.stimuli.burn_in` (the ``burn_in`` videos),
+:mod:`core.stimuli.contact_sheet` and :mod:`core.stimuli.render` (drawing and encoding).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ import numpy as np
 
 from core.language.types import Frame
 from core.paths import sha256_file
+from core.stimuli.burn_in import BurnIn
 from core.stimuli.front import FrontFrames
 from core.stimuli.manifest import clear_ours, manifest_header, top_level, write_task
 from core.stimuli.recorded import Recorded
@@ -68,17 +70,23 @@ def export(
     *,
     llm: str = "rules",
     tail: float = 2.0,
-    front_scale: float = 0.5,
+    front_scale: float = 1.0,
     workers: int = 2,
+    renderer: str = "auto",
+    burn_in: bool = False,
+    plan_clock: bool = False,
 ) -> dict[str, Any]:
     """Export every task of the recording ``src`` as stimuli under ``out_dir`` (see the module doc).
 
     ``frames`` are the explanation frames to write words for; ``fps`` and ``size`` (even width
     and height) are the videos'. ``progress(done, total, label)`` is called as frames are
     encoded. ``llm`` is the narrator for the re-narrated frames; ``tail`` the seconds shown past
-    a goal's end; ``front_scale`` the front camera's render size relative to ``size`` (upscaled
-    bilinearly: TinyRenderer costs grow with the pixel count); ``workers`` the processes that
-    render the front view (0: all in this process).
+    a goal's end; ``front_scale`` the front camera's render size relative to ``size`` (1: native,
+    the default; less is upscaled bilinearly); ``workers`` the processes that render the front
+    view (0: all in this process); ``renderer`` the front camera's ("auto": EGL where it starts,
+    see core.sim.renderer; the manifest names the one used); ``burn_in`` also writes each framed
+    item's videos with its subtitles drawn in (``<frame>/plan_view.mp4``, ``<frame>/front_view.mp4``);
+    ``plan_clock`` draws the video time on the plan view.
 
     Returns the top-level manifest plus ``out_dir`` and ``timings``.
 
@@ -88,7 +96,8 @@ def export(
         ValueError: an unknown frame, or a size or fps that cannot be encoded.
     """
     from core.language.backends import make_backend
-    from core.stimuli.render import PlanRenderer, VideoWriter, yuv_size
+    from core.stimuli.render import PlanRenderer
+    from core.stimuli.video import VideoWriter, yuv_size
 
     t_start = time.perf_counter()
     src, out_dir = Path(src), Path(out_dir)
@@ -175,10 +184,18 @@ def export(
         max(16, 2 * round(height * front_scale / 2)),
     )
     front = None
+    choice = None
     if world is not None and plans:
-        front = FrontFrames(world, world_ref, render_size, workers, [poses for _, _, poses in plans])
+        from core.sim.renderer import choose  # render: EGL where it starts, the choice named in the manifest
+
+        choice = choose(renderer)
+        if choice.notice:
+            notes.append(choice.notice)
+        front = FrontFrames(world, world_ref, render_size, workers, [poses for _, _, poses in plans], choice)
+    renderer_used = choice.name if front is not None and choice is not None else None
     plan_view = PlanRenderer((width, height), world, rec.grid, rec.extent())
     task_entries = []
+    sheet_rows: list[tuple[str, Any, Any]] = []  # render: the contact sheet, a frame of each view per task
     timing = {"plan_s": 0.0, "front_s": 0.0}
     try:
         for task, times, poses in plans:
@@ -192,6 +209,9 @@ def export(
             plan_writer = VideoWriter(folder / "plan_view.mp4", fps, (width, height))
             front_writer = VideoWriter(folder / "front_view.mp4", fps, (width, height)) if front else None
             front_iter = front.frames(poses) if front else None
+            burned = (
+                BurnIn(folder, want, chats, task, fps, (width, height), front is not None) if burn_in and want else None
+            )
             current_plan: Any = None
             canvas: Any = None
             for k, t in enumerate(times):
@@ -205,16 +225,28 @@ def export(
                     plan_view.trail(canvas, trail_pts[k - 1 : k + 1])
                 img = canvas.copy()
                 plan_view.robot(img, *map(float, poses[k]))
-                plan_writer.write(np.asarray(img))
+                if plan_clock:  # render: the optional time stamp
+                    plan_view.timestamp(img, k / fps)
+                plan_rgb = np.asarray(img)
+                plan_writer.write(plan_rgb)
                 timing["plan_s"] += time.perf_counter() - t0
                 tick(f"task {task.index}/{len(tasks)}: plan view")
+                front_rgb = None
                 if front_iter is not None and front_writer is not None:
                     t0 = time.perf_counter()
-                    front_writer.write(next(front_iter))
+                    front_rgb = next(front_iter)
+                    front_writer.write(front_rgb)
                     timing["front_s"] += time.perf_counter() - t0
                     tick(f"task {task.index}/{len(tasks)}: front view")
+                if burned is not None:  # render: --burn-in
+                    burned.write(k / fps, plan_rgb, front_rgb)
+                if k == len(times) // 2:
+                    label = f"Task {task.index}: {task.command or task.target} ({task.outcome})"
+                    sheet_rows.append((label, img, None if front_rgb is None else front_rgb.copy()))
             plan_frames = plan_writer.close()
             front_frames = front_writer.close() if front_writer else 0
+            if burned is not None:
+                burned.close()
             if front_writer is None:
                 tick(f"task {task.index}/{len(tasks)}: no front view", len(times))
             final = canvas.copy() if canvas is not None else plan_view.base()
@@ -239,6 +271,8 @@ def export(
                 front_frames,
                 render_size if front else None,
                 world is not None,
+                renderer_used,
+                burned is not None,
             )
             task_entries.append(entry)
     except OSError as exc:
@@ -249,6 +283,13 @@ def export(
             if front.failed:
                 notes.append(f"{front.failed}; the rest was rendered in the main process")
 
+    if sheet_rows:  # render: the contact sheet
+        from core.stimuli.contact_sheet import contact_sheet
+
+        try:
+            contact_sheet(sheet_rows, out_dir / "contact_sheet.png")
+        except OSError as exc:
+            raise ExportError(f"{out_dir / 'contact_sheet.png'}: cannot write: {exc}") from exc
     total_s = time.perf_counter() - t_start
     n_frames = sum(len(t) for _, t, _ in plans)
     manifest = {
@@ -258,6 +299,9 @@ def export(
         "fps": fps,
         "size": [width, height],
         "front_render_size": list(render_size) if front else None,
+        "renderer": renderer_used,  # render: "egl" or "tiny"
+        "burn_in": bool(burn_in),
+        "contact_sheet": "contact_sheet.png" if sheet_rows else None,
         "session": session_files,
         "tasks": task_entries,
         "truncated": rec.truncated,
@@ -275,6 +319,7 @@ def export(
             "frames_per_view": n_frames,
             "plan_view_fps": n_frames / timing["plan_s"] if timing["plan_s"] else None,
             "front_view_wait_and_encode_s": timing["front_s"],
+            "front_frames_rendered": front.rendered if front is not None else 0,
             "overall_fps_per_view": n_frames / total_s if total_s else None,
         },
     }

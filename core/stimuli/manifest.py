@@ -16,7 +16,7 @@ from core.language.types import Frame
 from core.paths import sha256_file
 from core.stimuli.recorded import Recorded
 from core.stimuli.subtitles import cues, srt, vtt
-from core.stimuli.tasks import Task
+from core.stimuli.tasks import Task, task_lines
 
 FORMAT = "mentalist-stimuli/1"
 
@@ -35,6 +35,7 @@ def clear_ours(folder: Path) -> None:
     """Remove what an earlier export wrote in ``folder`` (only our names), so the manifest lists no stale files."""
     names = ["plan_view.mp4", "front_view.mp4", "trajectory.png", "manifest.json"]
     names += [f"{f.value}/{n}" for f in Frame for n in ("transcript.json", "subtitles.srt", "subtitles.vtt")]
+    names += [f"{f.value}/{n}" for f in Frame for n in ("plan_view.mp4", "front_view.mp4")]  # render: burn-in
     for name in names:
         (folder / name).unlink(missing_ok=True)
 
@@ -87,17 +88,19 @@ def write_task(
     front_frames: int,
     render_size: tuple[int, int] | None,
     has_world: bool,
+    renderer: str | None = None,
+    burned_in: bool = False,
 ) -> dict[str, Any]:
-    """Write one task's transcripts, subtitles and manifest; returns its entry for the index."""
+    """Write one task's transcripts, subtitles and manifest; returns its entry for the index.
+
+    ``renderer`` is the front view's ("egl" or "tiny"); ``burned_in`` says each framed item also
+    has its videos with the subtitles drawn in (``<frame>/plan_view.mp4``, ``<frame>/front_view.mp4``).
+    """
     items: dict[str, Any] = {"bare": {"plan_view": "plan_view.mp4"}}
     if front_frames:
         items["bare"]["front_view"] = "front_view.mp4"
     for frame in want:
-        lines = [
-            {**line, "video_t": round(float(line.get("t", 0.0)) - task.start, 6)}
-            for line in chats[frame.value][task.chat_start : task.chat_end]
-            if float(line.get("t", 0.0)) <= task.video_end + 1e-6
-        ]
+        lines = task_lines(chats[frame.value], task)
         fdir = folder / frame.value
         write_json(
             fdir / "transcript.json",
@@ -120,6 +123,10 @@ def write_task(
             "subtitles_vtt": f"{frame.value}/subtitles.vtt",
             "utterances": sum(1 for line in lines if line.get("role") == "robot"),
         }
+        if burned_in:  # render: the same item with its subtitles drawn into the videos
+            items[frame.value]["burned_in"] = {
+                view: f"{frame.value}/{view}.mp4" for view in ("plan_view", "front_view") if view in items["bare"]
+            }
     duration = plan_frames / fps
     entry = {
         "index": task.index,
@@ -154,7 +161,12 @@ def write_task(
             "pix_fmt": "yuv420p",
             "plan_view": {"file": "plan_view.mp4", "frames": plan_frames, "map": "world" if has_world else "/map"},
             "front_view": (
-                {"file": "front_view.mp4", "frames": front_frames, "render_size": list(render_size or size)}
+                {
+                    "file": "front_view.mp4",
+                    "frames": front_frames,
+                    "render_size": list(render_size or size),
+                    "renderer": renderer,
+                }
                 if front_frames
                 else None
             ),

@@ -3,14 +3,14 @@
 The plan view is drawn with Pillow from the world file (walls, furniture, labelled waypoints)
 or, for a world that is not shipped, from the recorded ``/map``; each frame adds the plan, the
 trail so far and the robot with its heading. The front view is the PyBullet camera of
-:meth:`core.sim.simulator.Simulator.camera_image`, rendered with the robot placed at the recorded pose.
-Videos are H.264 (libx264, yuv420p) written with PyAV.
+:meth:`core.sim.simulator.Simulator.camera_image`, rendered with the robot placed at the recorded
+pose, lit and shadowed by the EGL plugin where it starts (TinyRenderer, lit, where it does not:
+see :mod:`core.sim.renderer`), textured per object kind, at the video's own size.
+Videos are H.264 (libx264, yuv420p) written with PyAV (:mod:`core.stimuli.video`).
 
-TinyRenderer is the cost: 17 ms a frame at 320x240 and 67 ms at 640x480 on an idle core of
-the 2-core development machine (35 and 145 ms when it is loaded), against ~10 ms to draw and
-encode a plan-view frame. So the export renders the front view at half the video size and
-upscales it with swscale (bilinear; the flat-shaded scene loses little), in worker processes
-(:func:`serve_front`) while the main process draws and encodes.
+The camera is the cost (tens of ms a frame against ~10 ms to draw and encode a plan-view
+frame), so the export renders the front view in worker processes (:func:`serve_front`) while
+the main process draws and encodes.
 """
 
 from __future__ import annotations
@@ -18,13 +18,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from fractions import Fraction
 from functools import cache
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from core.stimuli.plan_layout import dashed_line, material_color
+from core.stimuli.video import VideoWriter, x264_asm, yuv_size  # the encoding, named here too
 from core.world import World
 
 Color = tuple[int, int, int]
@@ -39,125 +39,10 @@ TARGET: Color = (20, 150, 70)
 LABEL: Color = (40, 40, 40)
 WAYPOINT: Color = (120, 120, 120)
 ROBOT_RADIUS = 0.17  # m: about the Waffle's footprint (0.281 x 0.306 m)
+WAFFLE_LENGTH, WAFFLE_WIDTH = 0.281, 0.306  # m: the TurtleBot3 Waffle's footprint
+WAFFLE_CENTRE_X = -0.064  # m: the footprint's centre behind base_footprint (turtlebot3_description)
+SCALE_BAR_M = 1.0
 STILL_EPS = 1e-4  # m and rad: the front camera's pose grid; poses in one cell share an image
-
-
-def yuv_size(size: Sequence[int]) -> tuple[int, int]:
-    """``size`` checked for yuv420p (both sides even, at least 16 px)."""
-    w, h = int(size[0]), int(size[1])
-    if w < 16 or h < 16 or w % 2 or h % 2:
-        raise ValueError(f"video size must be even and at least 16x16 (yuv420p), got {w}x{h}")
-    return w, h
-
-
-# x264's instruction sets up to AVX2, as x264 names them, after the /proc/cpuinfo flag of each.
-_X264_UP_TO_AVX2 = (
-    ("sse", "MMX2"),
-    ("sse", "SSE"),
-    ("sse2", "SSE2"),
-    ("ssse3", "SSSE3"),
-    ("sse4_1", "SSE4"),
-    ("sse4_2", "SSE4.2"),
-    ("abm", "LZCNT"),
-    ("avx", "AVX"),
-    ("fma", "FMA3"),
-    ("bmi1", "BMI1"),
-    ("bmi2", "BMI2"),
-    ("avx2", "AVX2"),
-)
-
-
-def x264_asm(cpuinfo: str | None = None) -> str | None:
-    """The ``asm`` x264 parameter that keeps its output deterministic on this CPU, or None for
-    x264's own choice.
-
-    On a CPU with AVX-512, x264 (the build PyAV ships) uses AVX-512 code whose output varies
-    from one encode to the next: on the development machine (a Xeon with AVX-512 under a
-    hypervisor) the same frames encoded 20 to 25 times in one process gave 2 to 4 different
-    files, and 4 of 5 test exports had a video that a second export of the same recording did
-    not reproduce (2 of them in decoded frames, not only bytes). Capped at AVX2, 100 encodes
-    gave one file, the one the AVX-512 code gives most of the time, and 5 of 5 exports matched.
-    Elsewhere x264 chooses.
-    """
-    if cpuinfo is None:
-        try:
-            cpuinfo = Path("/proc/cpuinfo").read_text()
-        except OSError:
-            return None
-    line = next((ln for ln in cpuinfo.splitlines() if ln.split(":")[0].strip() == "flags"), "")
-    flags = set(line.partition(":")[2].split())
-    if "avx512f" not in flags:
-        return None
-    return ",".join([name for flag, name in _X264_UP_TO_AVX2 if flag in flags] + ["Cache64"])
-
-
-_x264_asm = cache(x264_asm)  # this machine's, read once
-
-
-class VideoWriter:
-    """An H.264 (libx264, yuv420p) MP4 written one RGB frame at a time.
-
-    Frames of another size than the video's are scaled by swscale (bilinear). ``threads=1``
-    keeps the encoder on one core (the other renders the other view) and, with
-    :func:`x264_asm`, its output deterministic.
-    """
-
-    def __init__(
-        self,
-        path: str | Path,
-        fps: int,
-        size: Sequence[int],
-        *,
-        crf: int = 20,
-        preset: str = "veryfast",
-        threads: int = 1,
-    ) -> None:
-        import av
-
-        self.path = Path(path)
-        self.fps = int(fps)
-        self.width, self.height = yuv_size(size)
-        # faststart puts the index first: online studies stream the stimuli.
-        self._container = av.open(str(self.path), mode="w", options={"movflags": "+faststart"})
-        options = {"crf": str(crf), "preset": preset, "threads": str(threads)}
-        asm = _x264_asm()
-        if asm:
-            options["x264-params"] = f"asm={asm}"
-        stream = self._container.add_stream("libx264", rate=self.fps, options=options)
-        stream.width, stream.height = self.width, self.height
-        stream.pix_fmt = "yuv420p"
-        stream.codec_context.time_base = Fraction(1, self.fps)
-        self._stream = stream
-        self.frames = 0
-        self.encode_s = 0.0
-
-    def write(self, rgb: np.ndarray) -> None:
-        """Append one frame (H x W x 3 uint8)."""
-        import av
-
-        t0 = time.perf_counter()
-        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
-        frame = frame.reformat(width=self.width, height=self.height, format="yuv420p", interpolation="BILINEAR")
-        frame.pts = self.frames
-        for packet in self._stream.encode(frame):
-            self._container.mux(packet)
-        self.frames += 1
-        self.encode_s += time.perf_counter() - t0
-
-    def close(self) -> int:
-        """Flush the encoder and close the file; returns the number of frames written."""
-        if self._container is not None:
-            for packet in self._stream.encode(None):
-                self._container.mux(packet)
-            self._container.close()
-            self._container = None
-        return self.frames
-
-    def __enter__(self) -> VideoWriter:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 @cache
@@ -222,23 +107,77 @@ class PlanRenderer:
         return self._ox + x * self.scale, self._oy - y * self.scale
 
     def _draw_world(self, draw: Any, world: World, labels: bool) -> None:
-        draw.rectangle([self.px(world.x_min, world.y_max), self.px(world.x_max, world.y_min)], fill=FLOOR)
+        floor = material_color(world, "floor")
+        floor = FLOOR if floor is None else tuple(int(0.35 * c + 0.65 * 250) for c in floor)
+        draw.rectangle([self.px(world.x_min, world.y_max), self.px(world.x_max, world.y_min)], fill=floor)
         for box in world.boxes:
             corners = [self.px(x, y) for x, y in box.corners()]
             if box.kind == "wall":
                 draw.polygon(corners, fill=WALL)
             else:
-                fill = tuple(int(255 * c) for c in box.color)
+                # The kind's material as a colour: the plan view matches the front view.
+                fill = material_color(world, box.kind) or tuple(int(255 * c) for c in box.color)
                 edge = tuple(int(0.6 * c) for c in fill)
                 draw.polygon(corners, fill=fill, outline=edge)
-        if not labels:
-            return
-        font = _font(max(9, min(14, int(self.height / 40))))
-        r = max(2.0, 0.08 * self.scale)
-        for wp in world.waypoints:
-            x, y = self.px(wp.pose.x, wp.pose.y)
+        self._scale_bar(draw)
+        if labels:
+            self._labels(draw, world)
+
+    def label_layout(self, world: World) -> list[Any]:
+        """Where each waypoint's label goes (see :mod:`core.stimuli.plan_layout`), in pixels."""
+        from core.stimuli.plan_layout import place_labels
+
+        font = self.label_font
+
+        def text_size(text: str) -> tuple[float, float]:
+            x0, y0, x1, y1 = font.getbbox(text)
+            return x1 - x0 + 4, y1 - y0 + 4
+
+        obstacles = []
+        for box in world.boxes:
+            pts = [self.px(x, y) for x, y in box.corners()]
+            xs, ys = [q[0] for q in pts], [q[1] for q in pts]
+            obstacles.append((min(xs), min(ys), max(xs), max(ys)))
+        markers = [(wp.name, *self.px(wp.pose.x, wp.pose.y)) for wp in world.waypoints]
+        obstacles.append(self.scale_bar_box)
+        return place_labels(markers, obstacles, (self.width, self.height), text_size, self.marker_radius)
+
+    @property
+    def label_font(self) -> Any:
+        return _font(max(8, min(14, int(self.height / 40))))
+
+    @property
+    def marker_radius(self) -> float:
+        return max(2.0, 0.08 * self.scale)
+
+    def _labels(self, draw: Any, world: World) -> None:
+        r = self.marker_radius
+        font = self.label_font
+        for label in self.label_layout(world):
+            x, y = label.anchor
             draw.ellipse([x - r, y - r, x + r, y + r], outline=WAYPOINT, width=1)
-            draw.text((x + r + 2, y), wp.name, fill=LABEL, font=font, anchor="lm")
+            x0, y0, x1, y1 = label.box
+            if label.leader:
+                tx, ty = min(max(x, x0), x1), min(max(y, y0), y1)  # the box point nearest the marker
+                draw.line([(x, y), (tx, ty)], fill=WAYPOINT, width=1)
+            draw.rectangle(label.box, fill=(255, 255, 255))
+            draw.text((x0 + 2, (y0 + y1) / 2), label.text, fill=LABEL, font=font, anchor="lm")
+
+    @property
+    def scale_bar_box(self) -> tuple[float, float, float, float]:
+        """The pixel box of the scale bar and its text (bottom left)."""
+        length = SCALE_BAR_M * self.scale
+        return (6.0, self.height - 26.0, 12.0 + max(length, 30.0), self.height - 4.0)
+
+    def _scale_bar(self, draw: Any) -> None:
+        x0, y0, _, y1 = self.scale_bar_box
+        length = SCALE_BAR_M * self.scale
+        y = y1 - 4
+        draw.rectangle(self.scale_bar_box, fill=(255, 255, 255))
+        draw.line([(x0 + 3, y), (x0 + 3 + length, y)], fill=LABEL, width=2)
+        for tx in (x0 + 3, x0 + 3 + length):
+            draw.line([(tx, y - 4), (tx, y)], fill=LABEL, width=1)
+        draw.text((x0 + 3, y0 + 1), f"{SCALE_BAR_M:g} m", fill=LABEL, font=_font(10))
 
     def _draw_grid(self, img: Any, grid: Any) -> Any:
         from PIL import Image
@@ -263,8 +202,8 @@ class PlanRenderer:
 
         img = self.background.copy()
         draw = ImageDraw.Draw(img)
-        if len(plan) >= 2:
-            draw.line([self.px(x, y) for x, y in plan], fill=PLAN, width=2, joint="curve")
+        if len(plan) >= 2:  # dashed and thin: the plan; the trail is solid and thick
+            dashed_line(draw, [self.px(x, y) for x, y in plan], PLAN, width=2, dash=7.0, gap=5.0)
         if target is not None:
             x, y = self.px(*target)
             r = max(4.0, 0.18 * self.scale)
@@ -279,15 +218,34 @@ class PlanRenderer:
             ImageDraw.Draw(img).line([self.px(x, y) for x, y in points], fill=TRAIL, width=3, joint="curve")
 
     def robot(self, img: Any, x: float, y: float, yaw: float, color: Color = ROBOT) -> None:
-        """Draw the robot (a disc with a heading line) onto ``img`` in place."""
+        """Draw the robot (the Waffle's footprint, to scale, with a heading arrow) onto ``img`` in place."""
         from PIL import ImageDraw
 
         draw = ImageDraw.Draw(img)
-        cx, cy = self.px(x, y)
-        r = max(4.0, ROBOT_RADIUS * self.scale)
-        draw.ellipse([cx - r, cy - r, cx + r, cy + r], fill=color, outline=(255, 255, 255), width=1)
-        hx, hy = cx + 1.6 * r * math.cos(yaw), cy - 1.6 * r * math.sin(yaw)
-        draw.line([(cx, cy), (hx, hy)], fill=(255, 255, 255), width=max(2, int(r / 3)))
+        c, s = math.cos(yaw), math.sin(yaw)
+        # Never smaller than a few pixels, so that a large map still shows where it is.
+        k = max(1.0, 14.0 / max(WAFFLE_LENGTH * self.scale, 1e-6))
+        hl, hw = k * WAFFLE_LENGTH / 2, k * WAFFLE_WIDTH / 2
+        cx = WAFFLE_CENTRE_X * k
+
+        def world(u: float, v: float) -> tuple[float, float]:
+            return self.px(x + c * u - s * v, y + s * u + c * v)
+
+        body = [world(cx + du, dv) for du, dv in ((-hl, -hw), (hl, -hw), (hl, hw), (-hl, hw))]
+        draw.polygon(body, fill=color, outline=tuple(int(0.4 * v) for v in color), width=1)
+        tip, left, right = world(cx + hl * 2.0, 0.0), world(cx, hw * 0.7), world(cx, -hw * 0.7)
+        draw.polygon([tip, left, right], fill=(255, 255, 255))
+
+    def timestamp(self, img: Any, t: float) -> None:
+        """The video time at the top right (the plan view's optional clock)."""
+        from PIL import ImageDraw
+
+        draw = ImageDraw.Draw(img)
+        font = _font(max(10, min(16, int(self.height / 32))))
+        text = f"{t:5.1f} s"
+        box = draw.textbbox((self.width - 8, 6), text, font=font, anchor="ra")
+        draw.rectangle([box[0] - 4, box[1] - 3, box[2] + 4, box[3] + 3], fill=(255, 255, 255))
+        draw.text((self.width - 8, 6), text, fill=LABEL, font=font, anchor="ra")
 
     def caption(self, img: Any, text: str) -> None:
         """A one-line caption at the top left (for the trajectory figure, not the stimuli)."""
@@ -301,13 +259,19 @@ class PlanRenderer:
 
 
 class FrontCamera:
-    """The robot's front camera in ``world``, rendered at any pose (its own PyBullet client)."""
+    """The robot's front camera in ``world``, rendered at any pose (its own PyBullet client).
 
-    def __init__(self, world: World, width: int, height: int) -> None:
+    ``renderer`` is as for :class:`core.sim.simulator.Simulator` ("auto": EGL where it starts);
+    :attr:`renderer` is the one in use, :attr:`render_notice` why it is not the one asked for.
+    """
+
+    def __init__(self, world: World, width: int, height: int, renderer: Any = "auto") -> None:
         from core.sim.simulator import Simulator
 
         self.width, self.height = int(width), int(height)
-        self.sim = Simulator(world)
+        self.sim = Simulator(world, renderer=renderer)
+        self.renderer: str = self.sim.renderer
+        self.render_notice: str | None = self.sim.render_notice
         import pybullet as p
 
         self._p = p
@@ -347,24 +311,27 @@ class FrontCamera:
 
 
 def serve_front(argv: Sequence[str]) -> int:
-    """The front-view render worker (``python -m core.stimuli.render WORLD WIDTH HEIGHT POSES.npy``).
+    """The front-view render worker (``python -m core.stimuli.render WORLD WIDTH HEIGHT POSES.npy [RENDERER]``).
 
     Renders each pose of the N x 3 array in ``POSES.npy`` and writes the RGB bytes of each
-    image (HEIGHT x WIDTH x 3) to stdout, in order. A separate process and not
+    image (HEIGHT x WIDTH x 3) to stdout, in order. RENDERER ("egl" or "tiny") is the parent's
+    choice, already probed there: the worker loads it without a probe of its own. A separate process and not
     multiprocessing's spawn: spawn re-runs the caller's main script, which breaks callers
     without a ``__main__`` guard.
     """
     import os
     import sys
 
+    from core.sim.renderer import RendererChoice
     from core.world import load_world
 
     world_ref, width, height, poses_path = argv[0], int(argv[1]), int(argv[2]), argv[3]
+    renderer = RendererChoice(argv[4] if len(argv) > 4 else "tiny")
     # Frames go to a private copy of stdout; anything a C library prints goes to stderr.
     out = os.fdopen(os.dup(1), "wb", buffering=0)
     os.dup2(2, 1)
     poses = np.load(poses_path)
-    camera = FrontCamera(load_world(world_ref), width, height)
+    camera = FrontCamera(load_world(world_ref), width, height, renderer)
     try:
         for x, y, yaw in poses:
             out.write(np.ascontiguousarray(camera.render(float(x), float(y), float(yaw))).tobytes())
@@ -374,6 +341,9 @@ def serve_front(argv: Sequence[str]) -> int:
         camera.close()
     sys.stdout.flush()
     return 0
+
+
+__all__ = ["STILL_EPS", "FrontCamera", "PlanRenderer", "VideoWriter", "serve_front", "x264_asm", "yuv_size"]
 
 
 if __name__ == "__main__":
