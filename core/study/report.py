@@ -1,0 +1,197 @@
+"""``mentalist study report``: from a study database (web and lab alike) to report.md, report.json and plots.
+
+The report answers the paper's question: does the frame of the robot's explanation change how
+mentalistic people find its behaviour, beyond the bare video? It gives who took part (per list,
+per condition, completion and exclusions, a balance check), per-cell descriptives of the slider
+and of each Godspeed subscale, Cronbach's alpha per subscale, the mixed model of the slider
+(:mod:`core.study.analysis`), plots (:mod:`core.study.report_plots`) and the free-text answers
+per condition with their mentalistic-vocabulary counts (:mod:`core.study.vocabulary`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from sqlalchemy.engine import make_url
+
+from core.study import analysis, dataset, report_plots, vocabulary
+from core.study.db import Database, DatabaseError, normalise_url, utcnow
+
+
+class ReportError(Exception):
+    """The database or the output folder cannot be used: one line saying which and why."""
+
+
+def open_database(url: str) -> Database:
+    """The study database at ``url``; a SQLite file that does not exist is an error, not a new database."""
+    try:
+        parsed = make_url(normalise_url(url))
+    except Exception:
+        raise ReportError(f"--db {url!r}: not a database URL (e.g. sqlite:///study.db)") from None
+    if parsed.get_backend_name() == "sqlite":
+        path = parsed.database or ""
+        if path in ("", ":memory:") or not Path(path).is_file():
+            raise ReportError(f"--db {url}: no such database file; give the --db the study wrote to")
+    try:
+        return Database(url)
+    except DatabaseError as exc:
+        raise ReportError(str(exc)) from None
+
+
+def _counts(data: dataset.StudyData) -> dict[str, Any]:
+    p, items = data.participants, data.items
+    analysed = data.analysed
+    per_list: dict[str, dict[str, int]] = {}
+    for (list_id, status), n in p.groupby(["list_id", "status"]).size().items():
+        per_list.setdefault(str(list_id), {})[str(status)] = int(n)
+    per_condition = {
+        c: {
+            "participants": int(analysed.loc[analysed["condition"] == c, "participant"].nunique()),
+            "ratings": int((analysed["condition"] == c).sum()),
+        }
+        for c in analysis.condition_order(items["condition"])
+    }
+    completed = p[p["status"] == "completed"]
+    return {
+        "participants": len(p),
+        "by_mode": {str(k): int(v) for k, v in p["mode"].value_counts().sort_index().items()},
+        "by_status": {str(k): int(v) for k, v in p["status"].value_counts().sort_index().items()},
+        "per_list": dict(sorted(per_list.items())),
+        "per_condition": per_condition,
+        "exclusions": {
+            "attention_failed": int((completed["attention_passed"] == False).sum()),  # noqa: E712
+            "videos_failed": int(items["video_failed"].sum()) if len(items) else 0,
+        },
+        "analysed": {"participants": int(analysed["participant"].nunique()), "ratings": len(analysed)},
+    }
+
+
+def _balance(data: dataset.StudyData) -> dict[str, Any]:
+    p = data.participants
+    done = p[p["status"] == "completed"]
+    out: dict[str, Any] = {}
+    web = done[done["mode"] == "web"]
+    if len(p[p["mode"] == "web"]):
+        lists = sorted(p.loc[p["mode"] == "web", "list_id"].unique())
+        out["lists"] = analysis.balance({k: int((web["list_id"] == k).sum()) for k in lists})
+    if len(p[p["mode"] == "lab"]):
+        lab = done[done["mode"] == "lab"]
+        frames = {f: int((lab["list_id"] == f"lab:{f}").sum()) for f in ("intentional", "teleological", "mechanistic")}
+        out["lab_frames"] = analysis.balance(frames)
+    a = data.analysed
+    out["cells"] = {f"{c} / {v}": int(n) for (c, v), n in a.groupby(["condition", "view"]).size().items()}
+    return out
+
+
+def _godspeed(data: dataset.StudyData) -> dict[str, Any]:
+    a = data.analysed
+    cells, alpha = [], {}
+    for scale, measures in data.godspeed_items.items():
+        cells += [{"measure": scale, **c} for c in analysis.cells(a, f"gs_{scale}")]
+        m = dataset.item_matrix(data, scale)
+        alpha[scale] = {"alpha": analysis.cronbach_alpha(m), "items": len(measures), "n": len(m)}
+    return {"cells": cells, "alpha": alpha}
+
+
+def _free_text(data: dataset.StudyData) -> dict[str, Any]:
+    a = data.analysed
+    out: dict[str, Any] = {}
+    for cond in analysis.condition_order(a["condition"]):
+        rows = a[(a["condition"] == cond) & a["why"].notna() & (a["why"].astype(str).str.strip() != "")]
+        answers = [
+            {"participant": r.participant, "mode": r.mode, "task": r.task, "view": r.view, "text": r.why,
+             "counts": vocabulary.count(str(r.why))}
+            for r in rows.itertuples()
+        ]  # fmt: skip
+        totals = {g: sum(x["counts"][g] for x in answers) for g in vocabulary.GROUPS}
+        with_any = {g: sum(1 for x in answers if x["counts"][g]) for g in vocabulary.GROUPS}
+        out[cond] = {"n": len(answers), "counts": totals, "answers_with": with_any, "answers": answers}
+    return out
+
+
+def _models(data: dataset.StudyData) -> tuple[dict[str, Any], dict[str, Any]]:
+    a = data.analysed
+    by_mode = {m: analysis.fit_model(a[a["mode"] == m]) for m in ("web", "lab") if (a["mode"] == m).any()}
+    if not by_mode:
+        return {"error": "no analysed ratings", "terms": []}, {}
+    primary = by_mode.get("web") or by_mode["lab"]
+    return primary | {"data": "web" if "web" in by_mode else "lab"}, by_mode
+
+
+def _clean(x: Any) -> Any:
+    """JSON-safe: NaN and infinities become null, numpy scalars plain numbers."""
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    if hasattr(x, "item") and not isinstance(x, str):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def build_report(db: Database) -> tuple[dict[str, Any], dataset.StudyData]:
+    """Everything the report says, as one JSON-able dict (and the data it was computed from)."""
+    data = dataset.load(db)
+    model, models = _models(data)
+    report = {
+        "database": make_url(db.url).render_as_string(hide_password=True),
+        "generated_utc": utcnow().isoformat(timespec="seconds"),
+        "counts": _counts(data),
+        "balance": _balance(data),
+        "cells": analysis.cells(data.analysed),
+        "godspeed": _godspeed(data),
+        "model": model,
+        "models": models,
+        "free_text": _free_text(data),
+    }
+    return _clean(report), data
+
+
+def write_report(db: Database, out: Path) -> dict[str, Any]:
+    """Write ``out``/report.md, report.json and the PNG plots; returns the report."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ReportError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    report, data = build_report(db)
+    report["plots"] = report_plots.write_plots(data.analysed, report["cells"], out)
+    (out / "report.json").write_text(json.dumps(report, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+    from core.study.report_md import render_markdown
+
+    (out / "report.md").write_text(render_markdown(report), encoding="utf-8")
+    return report
+
+
+def summary(report: dict[str, Any]) -> list[str]:
+    """A few lines for the terminal: who took part and the frame terms of the model."""
+    c = report["counts"]
+    lines = [
+        f"participants: {c['participants']} ({', '.join(f'{k} {v}' for k, v in c['by_status'].items()) or 'none'}); "
+        f"analysed: {c['analysed']['participants']} participants, {c['analysed']['ratings']} ratings",
+    ]
+    m = report["model"]
+    if m.get("error"):
+        lines.append(f"model: {m['error']}")
+    else:
+        lines.append(f"model ({m['kind']}, {m['data']}): {m['formula']}, reference {m['reference']['condition']}")
+        for t in m["terms"]:
+            if t["term"].startswith("condition[") and ":" not in t["term"]:
+                lines.append(
+                    f"  {t['term']:<28} {t['estimate']:+7.2f}  95% CI [{t['ci_low']:+.2f}, {t['ci_high']:+.2f}]  "
+                    f"p = {t['p']:.3g}"
+                )
+    return lines
+
+
+def frame_of(items: pd.DataFrame) -> list[str]:
+    """The conditions present, in report order (for the plots and the markdown)."""
+    return analysis.condition_order(items["condition"]) if len(items) else []
