@@ -446,6 +446,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.add_argument("--only", help="comma-separated groups: sim,planner,language,app,export,...")
     p.set_defaults(func=cmd_bench)
+
+    # The study group; the web study's CLI (tui/cli_study.py) adds serve/simulate/export beside these.
+    p = sub.add_parser("study", help="the study: lab sessions, the report")
+    from tui.cli_lab import register as register_lab
+
+    register_lab(p.add_subparsers(dest="study_command", required=True))
     return parser
 
 
@@ -470,4 +476,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as tui.cli (not __main__), so that the UsageError the command modules raise is the one caught here.
+    from tui.cli import main as _main
+
+    sys.exit(_main())

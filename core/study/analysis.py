@@ -152,8 +152,9 @@ def _mixed(d: pd.DataFrame, formula: str) -> Any:
 
     vc = {"task": "0 + C(task)"} if d["task"].nunique() > 1 else None
     model = smf.mixedlm(formula, d, groups="participant", re_formula="1", vc_formula=vc)
-    # L-BFGS first: on these models it converges where the default BFGS often stops short.
-    return model.fit(reml=True, method=["lbfgs", "bfgs", "cg"])
+    # L-BFGS first (fast when the variances are inside the parameter space); Powell when a variance
+    # sits on the boundary at 0, where the gradient methods stop without converging.
+    return model.fit(reml=True, method=["lbfgs", "powell"])
 
 
 def term(model: dict[str, Any], name: str) -> dict[str, Any] | None:

@@ -81,7 +81,7 @@ def _items(responses: pd.DataFrame, participants: pd.DataFrame, godspeed: dict[s
     wide = responses.pivot_table(index=keys, columns="measure", values="value", aggfunc="first").reset_index()
     out = wide[keys].copy()
     out["rating"] = pd.to_numeric(wide["ist"], errors="coerce") if "ist" in wide else float("nan")
-    out["why"] = wide["why"] if "why" in wide else None
+    out["why"] = wide.get("why")
     out["video_failed"] = (wide["video"] == "failed") if "video" in wide else False
     for scale, measures in godspeed.items():
         present = [m for m in measures if m in wide]

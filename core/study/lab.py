@@ -111,7 +111,9 @@ class LabStudy:
             lab = s.scalar(select(LabSession).where(LabSession.pseudonym == pseudonym))
             if lab is not None:
                 if lab.stage == "complete":
-                    raise LabError(f"participant {pseudonym} has already completed the lab study; give a new --participant")
+                    raise LabError(
+                        f"participant {pseudonym} has already completed the lab study; give a new --participant"
+                    )
                 log_event(s, "lab_resumed", lab.participant_id, stage=lab.stage)
                 return self._assignment(s, lab, resumed=True)
             rows = s.execute(
@@ -190,7 +192,9 @@ class LabStudy:
         left, right = (ment, mech) if lay["side"] == "mentalistic_left" else (mech, ment)
         return lay | {"ist_left": left, "ist_right": right}
 
-    def _store(self, a: LabAssignment, page: str, rows: list[tuple[str, Any, dict[str, Any] | None]], rt_ms: int | None) -> bool:
+    def _store(
+        self, a: LabAssignment, page: str, rows: list[tuple[str, Any, dict[str, Any] | None]], rt_ms: int | None
+    ) -> bool:
         """Commit one page's measures; a page stored already is left as it is (returns False)."""
         now = self.clock()
         with self.db.session.begin() as s:

@@ -15,19 +15,23 @@ def _p(x: Any) -> str:
     return "< .001" if x < 0.001 else f"{x:.3f}"
 
 
+def _ci(c: dict[str, Any]) -> str:
+    return f"[{_f(c['ci_low'])}, {_f(c['ci_high'])}]"
+
+
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(r) + " |" for r in rows]
-    return out + [""]
+    return [*out, ""]
 
 
 def _cells(cells: list[dict[str, Any]], first: str | None = None) -> list[str]:
     header = ([first] if first else []) + ["condition", "view", "n", "mean", "sd", "95% CI"]
     rows = [
         ([c["measure"]] if first else [])
-        + [c["condition"], c["view"], str(c["n"]), _f(c["mean"]), _f(c["sd"]), f"[{_f(c['ci_low'])}, {_f(c['ci_high'])}]"]
+        + [c["condition"], c["view"], str(c["n"]), _f(c["mean"]), _f(c["sd"]), _ci(c)]
         for c in cells
-    ]
+    ]  # fmt: skip
     return _table(header, rows)
 
 

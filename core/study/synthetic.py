@@ -13,6 +13,7 @@ the recovery test use both.
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import hashlib
 import json
 import random
@@ -21,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from sqlalchemy import insert
 
 from core.study.db import Database, Participant, Response, log_event
 from core.study.instruments import Instruments, load_instruments
@@ -90,6 +92,10 @@ def simulate_ratings(design: Design, participants: int, model: RaterModel, seed:
     return df
 
 
+def _response(rows: list[dict[str, Any]], base: dict[str, Any], measure: str, value: Any, detail: Any = None) -> None:
+    rows.append(base | {"measure": measure, "value": str(value), "detail": json.dumps(detail) if detail else None})
+
+
 def _token_hash(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -134,29 +140,30 @@ def write_study(
                 finished_at=now,
             )
             s.add(p)
+            rows: list[dict[str, Any]] = []
             for pos, (it, rating) in enumerate(zip(order, items["rating"], strict=True)):
                 lay = ins.layout(pseed, pos, attention)
 
-                def row(measure: str, value: Any, detail: dict[str, Any] | None = None, it=it, pos=pos) -> Response:
-                    return Response(
-                        participant_id=p.id, list_id=p.list_id, position=pos, task=it["task"],
-                        condition=it["condition"], view=it["view"], item=it["item"], measure=measure,
-                        value=str(value), detail=json.dumps(detail) if detail else None, rt_ms=None,
-                        shown_at=now, submitted_at=now,
-                    )  # fmt: skip
-
-                s.add(row("video", "ended"))
-                s.add(row("ist", int(rating), {"scale": "0 = mechanistic, 100 = mentalistic"}))
+                base = {
+                    "participant_id": p.id, "list_id": p.list_id, "position": pos, "task": it["task"],
+                    "condition": it["condition"], "view": it["view"], "item": it["item"], "rt_ms": None,
+                    "shown_at": now, "submitted_at": now,
+                }  # fmt: skip
+                row = functools.partial(_response, rows, base)
+                row("video", "ended")
+                row("ist", int(rating), {"scale": "0 = mechanistic, 100 = mentalistic"})
                 for r in lay["rows"]:
                     if r["id"].startswith("attention."):
                         expected = ins.check(r["id"].removeprefix("attention.")).expected
                         mark = expected if not fails else expected % ins.points + 1
                         passed_all &= mark == expected
-                        s.add(row(r["id"], mark, {"expected": expected, "passed": mark == expected}))
+                        row(r["id"], mark, {"expected": expected, "passed": mark == expected})
                     else:
-                        s.add(row(f"godspeed.{r['id']}", rng.randint(1, ins.points)))
-                s.add(row("why", rng.choice(why)))
+                        row(f"godspeed.{r['id']}", rng.randint(1, ins.points))
+                row("why", rng.choice(why))
             p.attention_total = len(attention)
             p.attention_correct = len(attention) - (1 if fails and attention else 0)
             p.attention_passed = passed_all if attention else None
             log_event(s, "completed", p.id, simulated=True)
+            s.flush()  # the participant row first: responses refer to it
+            s.execute(insert(Response), rows)

@@ -1,0 +1,121 @@
+"""mentalist study report: counts, exclusions, balance, cells, alpha, free text, plots, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from core.study.analysis import balance, cronbach_alpha, describe
+from core.study.db import Database
+from core.study.synthetic import Design, RaterModel, simulate_ratings, write_study
+from core.study.vocabulary import count
+from tui.cli import main
+
+SMALL = Design(tasks=("task1", "task2"))
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    """A small study (8 participants, one in four failing an attention check) and its report."""
+    tmp = tmp_path_factory.mktemp("report")
+    url = f"sqlite:///{tmp / 'study.db'}"
+    db = Database(url)
+    write_study(db, simulate_ratings(SMALL, 8, RaterModel(effects={"intentional": 10}), seed=5), seed=5,
+                attention_fail=0.25)  # fmt: skip
+    db.close()
+    assert main(["study", "report", "--db", url, "--out", str(tmp / "out")]) == 0
+    return tmp / "out", json.loads((tmp / "out" / "report.json").read_text())
+
+
+def test_the_report_has_its_files_and_the_json_shape_the_issue_names(made):
+    out, report = made
+    assert (out / "report.md").read_text().startswith("# Study report")
+    for name in report["plots"]:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(report["plots"]) == ["cell_means.png", "rating_distribution.png", "task_dots.png"]
+    assert {tuple(sorted(c)) for c in report["cells"]} == {
+        ("ci_high", "ci_low", "condition", "mean", "n", "sd", "view")
+    }
+    assert {(c["condition"], c["view"]) for c in report["cells"]} == {
+        (c, v) for c in ("bare", "intentional", "teleological", "mechanistic") for v in ("plan_view", "front_view")
+    }
+    model = report["model"]
+    assert model["formula"] == "rating ~ condition * view"
+    assert {tuple(sorted(t)) for t in model["terms"]} == {("ci_high", "ci_low", "estimate", "p", "se", "term")}
+    assert "condition[intentional]" in [t["term"] for t in model["terms"]]
+
+
+def test_counts_exclusions_and_balance(made):
+    _, report = made
+    c = report["counts"]
+    failed = c["exclusions"]["attention_failed"]
+    assert c["participants"] == 8 and c["by_status"] == {"completed": 8}
+    assert 0 < failed < 8
+    assert c["analysed"]["participants"] == 8 - failed
+    assert c["analysed"]["ratings"] == (8 - failed) * 4
+    assert report["balance"]["lists"]["counts"] == {"L1": 2, "L2": 2, "L3": 2, "L4": 2}
+    assert report["balance"]["lists"]["balanced"]
+
+
+def test_cells_are_the_ratings_descriptives(made):
+    _, report = made
+    for cell in report["cells"]:
+        assert cell["ci_low"] < cell["mean"] < cell["ci_high"]
+    total = sum(cell["n"] for cell in report["cells"])
+    assert total == report["counts"]["analysed"]["ratings"]
+
+
+def test_free_text_per_condition_with_lexicon_counts(made):
+    out, report = made
+    ft = report["free_text"]
+    assert set(ft) == {"bare", "intentional", "teleological", "mechanistic"}
+    wanted = [a for a in ft["bare"]["answers"] if a["text"] == "It wanted to get there."]
+    assert wanted and wanted[0]["counts"]["mental"] == 1
+    assert "### intentional" in (out / "report.md").read_text()
+    alpha = report["godspeed"]["alpha"]
+    assert set(alpha) == {"anthropomorphism", "animacy", "perceived_intelligence"}
+    assert all(a["items"] >= 5 and a["n"] == report["counts"]["analysed"]["ratings"] for a in alpha.values())
+
+
+def test_vocabulary_counts_each_occurrence_with_the_audits_stemming():
+    assert count("I think it thought it wanted, wants and believed") == {"mental": 5, "purpose": 0, "operational": 0}
+    assert count("Its goal: the task, in order to reach it") == {"mental": 0, "purpose": 3, "operational": 0}
+    assert count("linear.x=0.2 m/s by its odometry") == {"mental": 0, "purpose": 0, "operational": 3}
+
+
+def test_cronbach_alpha_against_the_formula_by_hand():
+    m = pd.DataFrame({"a": [1, 2, 3, 4, 5], "b": [2, 2, 3, 5, 5], "c": [1, 3, 3, 4, 4]})
+    k, item_var, total_var = 3, m.var(ddof=1).sum(), m.sum(axis=1).var(ddof=1)
+    assert cronbach_alpha(m) == pytest.approx(k / (k - 1) * (1 - item_var / total_var))
+    assert cronbach_alpha(m[["a"]]) is None
+    rng = np.random.default_rng(0)
+    assert abs(cronbach_alpha(pd.DataFrame(rng.integers(1, 6, (400, 5))))) < 0.2  # independent items
+
+
+def test_describe_and_balance():
+    d = describe(pd.Series([10, 20, 30]))
+    assert d["mean"] == 20 and d["sd"] == 10 and d["ci_low"] == pytest.approx(20 - 4.302653 * 10 / 3**0.5, rel=1e-5)
+    assert describe(pd.Series([5]))["sd"] is None
+    assert not balance({"a": 5, "b": 1})["balanced"] and balance({"a": 3, "b": 2})["balanced"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--db", "sqlite:///{tmp}/missing.db"], "no such database file"),
+        (["--db", "nosuch://x"], "not a database URL"),
+        (["--db", "{url}", "--out", "/proc/no/such"], "cannot write there"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_status_2(tmp_path, capsys, args, message):
+    url = f"sqlite:///{tmp_path / 'ok.db'}"
+    Database(url).close()
+    argv = ["study", "report", *[a.format(tmp=tmp_path, url=url) for a in args]]
+    if "--out" not in argv:
+        argv += ["--out", str(tmp_path / "out")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
