@@ -161,6 +161,9 @@ def _register_optional() -> None:
     from bench.export import bench_export
 
     BENCHMARKS["export"] = bench_export
+    from bench.report import bench_report
+
+    BENCHMARKS["report"] = bench_report
     try:
         from bench.language import bench_language
     except ImportError:
