@@ -154,7 +154,7 @@ class MentalistApp(App):
     def on_mount(self) -> None:
         core.sim.quiet.enabled = False  # the screen is ours now
         self._attach(self.session)
-        self._timers = [
+        self._refresh_timers = [
             self.set_interval(1 / self.PLAN_HZ, self._guarded(self._refresh_plan)),
             self.set_interval(1 / self.TABLE_HZ, self._guarded(self._refresh_tables)),
             self.set_interval(1 / self.CAMERA_HZ, self._guarded(self._refresh_camera)),
@@ -313,7 +313,7 @@ class MentalistApp(App):
             camera.show(self.session.core.robot.sim.camera_image(96, 72))
 
     async def action_quit(self) -> None:
-        for timer in self._timers:
+        for timer in self._refresh_timers:
             timer.stop()
         await self.session.stop()
         self.exit()

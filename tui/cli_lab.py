@@ -41,7 +41,7 @@ def cmd_lab(args: argparse.Namespace) -> int:
     from core.study.lab import LabError
     from core.study.report import ReportError
 
-    if args.minutes <= 0:
+    if args.minutes is not None and args.minutes <= 0:
         raise UsageError(f"--minutes {args.minutes:g}: give a positive number of minutes")
     try:
         from tui.lab.run import run_lab
@@ -59,7 +59,7 @@ def register(study: Any) -> None:
     p.add_argument("--world", default="bookstore")
     p.add_argument("--llm", default="auto", help="language backend: auto (default) | rules | embedded | ...")
     p.add_argument("--recordings", default="recordings", help="folder for the session recordings")
-    p.add_argument("--minutes", type=float, default=10.0, help="minutes of live chat before the questionnaire")
+    p.add_argument("--minutes", type=float, help="minutes of live chat before the questionnaire (default: settings)")
     p.add_argument("--instruments", help="an instruments .toml (default: instruments/default.toml)")
     p.add_argument("--settings", help="a lab settings .toml (default: studies/lab.toml)")
     p.add_argument("--seed", type=int, default=0, help="the study seed: frame-assignment ties, layouts, the sim")

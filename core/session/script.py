@@ -72,8 +72,9 @@ def build_core(
     out: str | Path | None = None,
     transcript: str | Path | None = None,
     scenario: str = "",
+    metadata: dict[str, str] | None = None,
 ) -> SessionCore:
-    """A session core with its recorder, ready to tick."""
+    """A session core with its recorder, ready to tick (``metadata`` adds to the recording's metadata)."""
     from core.recording.recorder import Recorder
     from core.session.session import FramePolicy
 
@@ -82,9 +83,8 @@ def build_core(
     recorder = None
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        recorder = Recorder(
-            out, session_metadata(world.name, seed, policy.initial.value, backend, scenario, policy.mode)
-        )
+        meta = session_metadata(world.name, seed, policy.initial.value, backend, scenario, policy.mode)
+        recorder = Recorder(out, meta | (metadata or {}))
     return SessionCore(
         world,
         interpreter=backend.interpreter,

@@ -162,7 +162,8 @@ class LabStudy:
 
     def _answered(self, s: Session, pid: str) -> set[str]:
         measures = set(s.scalars(select(Response.measure).where(Response.participant_id == pid)).all())
-        return {page for page in PAGES if page in measures}
+        # a page's measures: "ist", "why", and "godspeed.<scale>.<item>" for the Godspeed page
+        return {page for page in PAGES if any(m == page or m.startswith(f"{page}.") for m in measures)}
 
     def set_recording(self, participant_id: str, path: str) -> None:
         with self.db.session.begin() as s:

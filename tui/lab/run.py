@@ -1,0 +1,129 @@
+"""``mentalist study lab``: the one place the lab app is put together (the tests build it the same way)."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from textual.app import App
+
+from core.study.db import Database, DatabaseError
+from core.study.instruments import load_instruments
+from core.study.lab import LabError, LabStudy
+from core.study.lab_settings import load_lab_settings
+
+
+@dataclass
+class LabLaunch:
+    """The app to run, and what must be closed after it."""
+
+    app: App
+    db: Database
+    session: Any = None  # the live session (None when the participant resumes the questionnaire)
+    recording: Path | None = None
+    resumed: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.core.close()
+        self.db.close()
+
+
+def lab_recording_path(directory: Path, pseudonym: str) -> Path:
+    """``lab-<participant>-<timestamp>.mcap``: named by the pseudonym, never by the frame."""
+    stem = f"lab-{pseudonym}-{dt.datetime.now():%Y%m%d-%H%M%S}"
+    path, n = directory / f"{stem}.mcap", 2
+    while path.exists():
+        path, n = directory / f"{stem}-{n}.mcap", n + 1
+    return path
+
+
+def build_lab(
+    *,
+    db_url: str,
+    participant: str,
+    world: str = "bookstore",
+    llm: str = "auto",
+    recordings: Path = Path("recordings"),
+    minutes: float | None = None,
+    instruments: str | None = None,
+    settings: str | None = None,
+    seed: int = 0,
+    speed: float = 1.0,
+) -> LabLaunch:
+    """Assign (or find) the participant and build their app: the live session, or the questionnaire."""
+    from core.language.backends import BackendError, make_backend
+    from core.session.script import build_core
+    from core.session.session import Session
+    from core.world import WorldError, load_world
+    from tui.app import AppConfig
+    from tui.lab.app import LabApp, QuestionnaireApp
+
+    ins = load_instruments(instruments)
+    lab_settings = load_lab_settings(settings)
+    try:
+        load_world(world)
+    except WorldError as exc:
+        raise LabError(str(exc)) from None
+    minutes = minutes or lab_settings.minutes
+    try:
+        db = Database(db_url)
+    except DatabaseError as exc:
+        raise LabError(str(exc)) from None
+    try:
+        lab = LabStudy(db, ins, seed=seed)
+        # The backend before the assignment: a bad --llm must not leave a participant without a session.
+        backend = make_backend(llm)
+        a = lab.start(participant, world, llm=llm, minutes=minutes)
+    except BackendError as exc:
+        db.close()
+        raise LabError(str(exc)) from None
+    except Exception:
+        db.close()
+        raise
+    if a.resumed:
+        backend.close()
+        lab.open_questionnaire(a.participant_id, "resumed")
+        return LabLaunch(QuestionnaireApp(lab, a, ins, lab_settings), db, resumed=True)
+    out = lab_recording_path(recordings, a.pseudonym)
+    meta = {
+        "study_mode": "lab",
+        "participant": a.pseudonym,
+        "study_participant_id": a.participant_id,
+        "assigned_frame": a.frame,
+        "frame_locked": "true",
+        "study_minutes": f"{minutes:g}",
+    }
+    core = build_core(world, seed=seed, frame=a.frame, backend=backend, out=out, metadata=meta)
+    session = Session(core, realtime=True, speed=speed)
+    lab.set_recording(a.participant_id, str(out))
+    config = AppConfig(world=world, frame=a.frame, llm=llm, seed=seed, recordings_dir=recordings, speed=speed,
+                       show_lidar=lab_settings.show_lidar)  # fmt: skip
+    app = LabApp(config, session, out, lab, a, ins, lab_settings, minutes)
+    return LabLaunch(app, db, session, out)
+
+
+def run_lab(args: argparse.Namespace) -> int:
+    """Run the lab app for ``args`` (from ``mentalist study lab``); returns the exit status."""
+    launch = build_lab(
+        db_url=args.db,
+        participant=args.participant,
+        world=args.world,
+        llm=args.llm,
+        recordings=Path(args.recordings),
+        minutes=args.minutes,
+        instruments=args.instruments,
+        settings=args.settings,
+        seed=args.seed,
+    )
+    try:
+        launch.app.run()
+    finally:
+        launch.close()
+    # Printed on the participant's terminal: nothing about the frame.
+    print(f"participant {args.participant}: answers stored in the study database")
+    return 0

@@ -1,0 +1,1 @@
+"""Widgets of the lab study: one per file."""
