@@ -1,0 +1,46 @@
+"""Study fixtures: one real stimulus set per test process, and a study app on a fresh database."""
+
+from __future__ import annotations
+
+import secrets
+from pathlib import Path
+
+import pytest
+
+from core.study.db import Database
+from core.study.flow import Study
+from core.study.instruments import load_instruments
+from core.study.stimulus_set import StimulusSet, load_stimulus_set
+
+from .build_set import build_set
+
+TOKEN = "researcher-" + secrets.token_hex(8)
+
+
+@pytest.fixture(scope="session")
+def set_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return build_set(tmp_path_factory.mktemp("set") / "stimuli", tmp_path_factory.mktemp("set-work"))
+
+
+@pytest.fixture(scope="session")
+def sset(set_dir: Path) -> StimulusSet:
+    return load_stimulus_set(set_dir)
+
+
+@pytest.fixture
+def db_url(tmp_path: Path) -> str:
+    return f"sqlite:///{tmp_path / 'study.db'}"
+
+
+@pytest.fixture
+def study(sset: StimulusSet, db_url: str):
+    db = Database(db_url)
+    yield Study(sset, load_instruments(), db)
+    db.close()
+
+
+@pytest.fixture
+def app(study: Study):
+    from web.app import create_app
+
+    return create_app(study, TOKEN)

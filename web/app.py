@@ -1,0 +1,109 @@
+"""The study's ASGI app: the participant's pages and JSON API, the researcher's API behind a Bearer token.
+
+The JSON API is the one the page itself uses (published at ``/openapi.json``; see docs/study.md).
+A participant's token is the only key to their session; nothing the participant is sent names
+the condition, the frame or a file of the set.
+"""
+
+from __future__ import annotations
+
+import secrets
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import Depends, FastAPI, Header, Path as PathParam, Request
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import OperationalError
+
+from core.study.flow import Study, StudyError
+from core.study.progress import participant_detail, progress
+from web.guards import Guards
+from web.models import ConsentRequest, DebriefRequest, Empty, EventReport, ItemAnswer, StartRequest
+
+STATIC = Path(str(resources.files("web") / "static"))
+Token = Annotated[str, PathParam(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")]
+Position = Annotated[int, PathParam(ge=0, le=100000)]
+MEDIA_TYPES = {"video": "video/mp4", "subtitles": "text/vtt"}
+
+
+def create_app(study: Study, researcher_token: str, max_body: int = 64 * 1024) -> Any:
+    """The app for ``study``; ``researcher_token`` opens ``/researcher/api/``. Returns an ASGI app."""
+    # No /docs or /redoc: those pages load their scripts from a CDN.
+    app = FastAPI(title="mentalist study", version="1", docs_url=None, redoc_url=None)
+    app.state.study = study
+
+    @app.exception_handler(StudyError)
+    async def _study_error(_request: Request, exc: StudyError) -> JSONResponse:
+        return JSONResponse({"detail": exc.message}, status_code=exc.status)
+
+    @app.exception_handler(OperationalError)
+    async def _db_down(_request: Request, _exc: OperationalError) -> JSONResponse:
+        # The database is unreachable or busy past its timeout: nothing was stored, the client retries.
+        return JSONResponse({"detail": "the database is unavailable; retry"}, status_code=503, headers={"Retry-After": "1"})
+
+    def researcher(authorization: Annotated[str | None, Header()] = None) -> None:
+        scheme, _, given = (authorization or "").partition(" ")
+        if scheme.lower() != "bearer" or not secrets.compare_digest(given.encode(), researcher_token.encode()):
+            raise StudyError(401, "researcher data needs Authorization: Bearer TOKEN (printed when the server starts)")
+
+    @app.get("/", response_class=HTMLResponse, include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(STATIC / "index.html", media_type="text/html")
+
+    @app.post("/api/sessions", status_code=201, summary="Start a session (or resume one by PROLIFIC_PID)")
+    def start(body: StartRequest) -> dict[str, Any]:
+        token, state = study.start(body.PROLIFIC_PID, body.STUDY_ID, body.SESSION_ID)
+        return {"token": token, "state": state}
+
+    @app.get("/api/p/{token}/state", summary="The session's state: what to show now")
+    def state(token: Token) -> dict[str, Any]:
+        return study.state(token)
+
+    @app.post("/api/p/{token}/consent", summary="Agree (or not) to take part")
+    def consent(token: Token, body: ConsentRequest) -> dict[str, Any]:
+        return study.consent(token, body.agree)
+
+    @app.post("/api/p/{token}/instructions", summary="The instructions were read")
+    def instructions(token: Token, body: Empty) -> dict[str, Any]:
+        return study.instructions_done(token)
+
+    @app.post("/api/p/{token}/items/{position}", summary="The measures of one item (stored before the reply)")
+    def submit(token: Token, position: Position, body: ItemAnswer) -> dict[str, Any]:
+        return study.submit_item(token, position, body.model_dump())
+
+    @app.post("/api/p/{token}/events", status_code=204, summary="Log a client-side event (e.g. a video that failed)")
+    def events(token: Token, body: EventReport) -> Response:
+        study.log(token, body.kind, body.position, body.detail)
+        return Response(status_code=204)
+
+    @app.post("/api/p/{token}/debrief", summary="Finish: the completion code")
+    def debrief(token: Token, body: DebriefRequest) -> dict[str, Any]:
+        return study.debrief(token, body.comments)
+
+    @app.get("/api/p/{token}/media/{position}/{kind}", summary="The current item's video or subtitles")
+    def media(token: Token, position: Position, kind: str) -> FileResponse:
+        if kind not in MEDIA_TYPES:
+            raise StudyError(404, "no such medium")
+        rel = study.media(token, position, kind)
+        return FileResponse(study.sset.path(rel), media_type=MEDIA_TYPES[kind])
+
+    @app.get("/researcher/", response_class=HTMLResponse, include_in_schema=False)
+    def researcher_page() -> FileResponse:
+        return FileResponse(STATIC / "researcher.html", media_type="text/html")
+
+    @app.get("/researcher/api/progress", dependencies=[Depends(researcher)], summary="Fill per list, statuses")
+    def researcher_progress() -> dict[str, Any]:
+        return progress(study)
+
+    @app.get("/researcher/api/participants/{participant_id}", dependencies=[Depends(researcher)])
+    def researcher_participant(participant_id: Annotated[str, PathParam(max_length=64)]) -> dict[str, Any]:
+        """One participant: list, conditions in the order shown, and each served item's layout."""
+        detail = participant_detail(study, participant_id)
+        if detail is None:
+            raise StudyError(404, "no such participant")
+        return detail
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    return Guards(app, max_body=max_body)
