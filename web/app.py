@@ -12,7 +12,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import Depends, FastAPI, Header, Path as PathParam, Request
+from fastapi import Depends, FastAPI, Header, Request
+from fastapi import Path as PathParam
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
@@ -41,7 +42,9 @@ def create_app(study: Study, researcher_token: str, max_body: int = 64 * 1024) -
     @app.exception_handler(OperationalError)
     async def _db_down(_request: Request, _exc: OperationalError) -> JSONResponse:
         # The database is unreachable or busy past its timeout: nothing was stored, the client retries.
-        return JSONResponse({"detail": "the database is unavailable; retry"}, status_code=503, headers={"Retry-After": "1"})
+        return JSONResponse(
+            {"detail": "the database is unavailable; retry"}, status_code=503, headers={"Retry-After": "1"}
+        )
 
     def researcher(authorization: Annotated[str | None, Header()] = None) -> None:
         scheme, _, given = (authorization or "").partition(" ")

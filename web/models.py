@@ -18,7 +18,7 @@ def _storable(value: str) -> str:
     return value
 
 
-def Text(max_length: int) -> type[str]:  # noqa: N802 - reads as a type in the models below
+def Text(max_length: int) -> type[str]:
     return Annotated[str, Field(max_length=max_length), AfterValidator(_storable)]  # type: ignore[return-value]
 
 

@@ -22,9 +22,7 @@ def fill_counts(session: Session, list_ids: Sequence[str], now: dt.datetime) -> 
         Participant.status == "completed",
         (Participant.status == "active") & (Participant.expires_at > now),
     )
-    rows = session.execute(
-        select(Participant.list_id, func.count()).where(counted).group_by(Participant.list_id)
-    ).all()
+    rows = session.execute(select(Participant.list_id, func.count()).where(counted).group_by(Participant.list_id)).all()
     counts = dict.fromkeys(list_ids, 0)
     for list_id, n in rows:
         if list_id in counts:

@@ -228,10 +228,9 @@ class Database:
         with self.session.begin() as s:
             row = s.get(Meta, "set_sha256")
             if row is None:
-                s.add_all(
-                    [Meta(key="set_sha256", value=set_sha256), Meta(key="study", value=name)]
-                    + [Meta(key="schema", value=SCHEMA_VERSION)]
-                )
+                s.add(Meta(key="set_sha256", value=set_sha256))
+                s.add(Meta(key="study", value=name))
+                s.add(Meta(key="schema", value=SCHEMA_VERSION))
             elif row.value != set_sha256:
                 raise DatabaseError(
                     f"{make_url(self.url).render_as_string()}: holds the study of another stimulus set "

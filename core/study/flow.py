@@ -260,7 +260,11 @@ class Study:
         with self.db.session() as s:
             p = self._participant(s, token, lock=False)
             order = p.order
-            if not 0 <= position < len(order) or position > p.position or (position == p.position and p.stage != "item"):
+            if (
+                not 0 <= position < len(order)
+                or position > p.position
+                or (position == p.position and p.stage != "item")
+            ):
                 raise StudyError(404, "no such medium for this session")
             it = order[position]
             if kind == "video":
@@ -305,7 +309,9 @@ class Study:
         pos = p.position
         pres = s.get(Presentation, (p.id, pos))
         if pres is None:
-            pres = Presentation(participant_id=p.id, position=pos, shown_at=now, layout_json=json.dumps(self.layout(p, pos)))
+            pres = Presentation(
+                participant_id=p.id, position=pos, shown_at=now, layout_json=json.dumps(self.layout(p, pos))
+            )
             s.add(pres)
             log_event(s, "item_shown", p.id, position=pos)
         lay, ist = json.loads(pres.layout_json), self.ins.ist

@@ -64,7 +64,9 @@ class Instruments:
             rows.append({"id": g.id, "left": left, "right": right, "reversed": reversed_})
         if position in attention_positions:
             check = self.attention[attention_positions.index(position) % len(self.attention)]
-            rows.insert(rng.randrange(len(rows) + 1), {"id": f"attention.{check.id}", "left": check.prompt, "right": ""})
+            rows.insert(
+                rng.randrange(len(rows) + 1), {"id": f"attention.{check.id}", "left": check.prompt, "right": ""}
+            )
         return {"side": rng.choice(SIDES), "rows": rows}
 
     def attention_positions(self, seed: int, n_items: int) -> list[int]:
@@ -89,7 +91,9 @@ def load_instruments(path: Path | str | None = None) -> Instruments:
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise InstrumentsError(f"{path}: no such file; give an instruments .toml (see instruments/default.toml)") from None
+        raise InstrumentsError(
+            f"{path}: no such file; give an instruments .toml (see instruments/default.toml)"
+        ) from None
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise InstrumentsError(f"{path}: not valid TOML ({exc})") from None
 

@@ -24,7 +24,10 @@ def status_of(p: Participant, now: dt.datetime) -> str:
 def progress(study: Study, now: dt.datetime | None = None) -> dict[str, Any]:
     """Per list: completed, active, dropped and declined counts and exclusions (failed attention checks)."""
     now = now or utcnow()
-    lists = {lid: dict.fromkeys((*STATUSES, "excluded"), 0) | {"items": len(study.sset.lists[lid])} for lid in study.sset.list_ids}
+    lists = {
+        lid: dict.fromkeys((*STATUSES, "excluded"), 0) | {"items": len(study.sset.lists[lid])}
+        for lid in study.sset.list_ids
+    }
     participants = []
     with study.db.session() as s:
         for p in s.scalars(select(Participant).order_by(Participant.started_at)):
@@ -62,7 +65,10 @@ def participant_detail(study: Study, participant_id: str) -> dict[str, Any] | No
         p = s.get(Participant, participant_id)
         if p is None:
             return None
-        shown = {x.position: json.loads(x.layout_json) for x in s.scalars(select(Presentation).where(Presentation.participant_id == p.id))}
+        shown = {
+            x.position: json.loads(x.layout_json)
+            for x in s.scalars(select(Presentation).where(Presentation.participant_id == p.id))
+        }
         items = []
         for pos, it in enumerate(p.order):
             lay = shown.get(pos)
