@@ -446,6 +446,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.add_argument("--only", help="comma-separated groups: sim,planner,language,app,export,...")
     p.set_defaults(func=cmd_bench)
+
+    from tui.cli_study import register as register_study
+
+    register_study(sub)
     return parser
 
 

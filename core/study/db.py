@@ -223,14 +223,19 @@ class Database:
             session.execute(text("SELECT pg_advisory_xact_lock(7263541)"))
         # SQLite: every transaction began IMMEDIATE, i.e. already holds the write lock.
 
-    def bind_study(self, set_sha256: str, name: str) -> None:
-        """Record which set this database serves; refuse a database that holds another set's study."""
+    def bind_study(self, set_sha256: str, name: str, **facts: str) -> None:
+        """Record which set this database serves; refuse a database that holds another set's study.
+
+        ``facts`` (the study file's hash, the instruments) are kept from the first run on.
+        """
         with self.session.begin() as s:
             row = s.get(Meta, "set_sha256")
             if row is None:
                 s.add(Meta(key="set_sha256", value=set_sha256))
                 s.add(Meta(key="study", value=name))
                 s.add(Meta(key="schema", value=SCHEMA_VERSION))
+                for key, value in facts.items():
+                    s.add(Meta(key=key, value=value))
             elif row.value != set_sha256:
                 raise DatabaseError(
                     f"{make_url(self.url).render_as_string()}: holds the study of another stimulus set "

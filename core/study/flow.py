@@ -49,7 +49,12 @@ class Study:
         self, sset: StimulusSet, instruments: Instruments, db: Database, clock: Callable[[], dt.datetime] = utcnow
     ) -> None:
         self.sset, self.ins, self.db, self.clock = sset, instruments, db, clock
-        db.bind_study(sset.set_sha256, sset.name)
+        db.bind_study(
+            sset.set_sha256,
+            sset.name,
+            study_sha256=sset.study_sha256,
+            instruments=json.dumps(instruments.describe(), ensure_ascii=False),
+        )
         self.expire = dt.timedelta(minutes=instruments.expire_minutes)
 
     def _touch(self, p: Participant, now: dt.datetime) -> None:

@@ -7,6 +7,7 @@ item's position, so the server can rebuild exactly what a participant was shown.
 
 from __future__ import annotations
 
+import hashlib
 import random
 import tomllib
 from dataclasses import dataclass
@@ -73,6 +74,20 @@ class Instruments:
         """The item positions (indexes in the participant's order) that carry an attention check."""
         k = min(self.attention_count, n_items)
         return sorted(random.Random(f"{seed}:attention").sample(range(n_items), k))
+
+    def describe(self) -> dict[str, Any]:
+        """The measures as the codebook needs them (kept in the database when the study starts)."""
+        return {
+            "source": str(self.source),
+            "sha256": hashlib.sha256(self.source.read_bytes()).hexdigest(),
+            "ist": self.ist,
+            "godspeed": {
+                "points": self.points,
+                "items": [{"id": g.id, "scale": g.scale, "left": g.left, "right": g.right} for g in self.godspeed],
+            },
+            "attention": [{"id": c.id, "prompt": c.prompt, "expected": c.expected} for c in self.attention],
+            "why": {"prompt": self.why_prompt, "max_chars": self.why_max_chars},
+        }
 
     def check(self, check_id: str) -> AttentionCheck:
         return next(c for c in self.attention if c.id == check_id)

@@ -1,0 +1,188 @@
+"""Export a study's database as tidy files: responses.csv (long), participants.csv, codebook.json, events.jsonl.
+
+External ids (PROLIFIC_PID, STUDY_ID, SESSION_ID) are hashed with the set's sha256 as salt unless
+``raw_ids``: the files can then be shared without the ids that name a person on Prolific.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import select
+
+from core.study.db import Database, Event, Participant, Response, utcnow
+from core.study.progress import status_of
+
+RESPONSE_COLUMNS = {
+    "participant": "the participant's id (random, assigned by the server)",
+    "list_id": "the counterbalanced list of lists.csv the participant was assigned",
+    "position": "the item's position in that list (lists.csv); items were shown in this order",
+    "task": "the task (scenario) the video shows",
+    "condition": "bare (video only) or the frame of the explanation shown with it",
+    "view": "the video's view (plan_view, front_view)",
+    "item": "the item's video, relative to the stimulus set",
+    "measure": "which measure the row holds (see measures)",
+    "value": "the measure's value (see measures)",
+    "detail": "JSON: how the measure was shown (side, row order, reversal, raw mark) where that matters",
+    "rt_ms": "ms from the measures appearing (after the video ended) to submitting them, by the page's clock",
+    "shown_at": "UTC time the server first served the item",
+    "submitted_at": "UTC time the server stored the answer",
+}
+PARTICIPANT_COLUMNS = {
+    "participant": "the participant's id",
+    "list_id": "the list assigned (least-filled at arrival)",
+    "status": "completed | active | dropped (no activity past the expiry) | declined (no consent)",
+    "stage": "where on the path the participant is or stopped",
+    "items_answered": "items stored",
+    "started": "UTC time of arrival",
+    "finished": "UTC time of completion or of declining",
+    "last_seen": "UTC time of the last request",
+    "attention": "attention checks right / shown",
+    "attention_passed": "true when every attention check shown was answered as instructed",
+    "seed": "the participant's seed (IST side, Godspeed row order and reversal, attention check placement)",
+    "prolific_pid": "PROLIFIC_PID (hashed unless exported with --raw-ids)",
+    "study_id": "STUDY_ID (hashed unless --raw-ids)",
+    "session_id": "SESSION_ID (hashed unless --raw-ids)",
+    "comments": "the debrief's free comments, verbatim",
+}
+
+
+class ExportError(Exception):
+    """Nothing to export (no study in the database) or the output cannot be written."""
+
+
+def _iso(t: Any) -> str:
+    return t.isoformat() if t is not None else ""
+
+
+def _measures(instruments: dict[str, Any]) -> dict[str, str]:
+    ist = instruments.get("ist", {})
+    out = {
+        "video": "ended (played to the end) or failed (could not be loaded; detail has the error); no measures then",
+        "ist": f"InStance-Test-style score {ist.get('min', 0)}..{ist.get('max', 100)}: min = mechanistic, "
+        "max = mentalistic sentence, whatever side it was shown on",
+        "ist_handle": "where the handle was left, counted from the left end",
+        "ist_side": "mentalistic_left or mentalistic_right: where the mentalistic sentence was (detail: both texts)",
+        "ist_start": "where the handle started",
+        "ist_first_move_ms": "ms from the measures appearing to the first move of the handle",
+        "why": "free text, verbatim: " + instruments.get("why", {}).get("prompt", ""),
+    }
+    points = instruments.get("godspeed", {}).get("points", 5)
+    for g in instruments.get("godspeed", {}).get("items", []):
+        out[f"godspeed.{g['id']}"] = (
+            f"Godspeed {g['scale']}: 1 = {g['left']} .. {points} = {g['right']} (reversed rows already turned back)"
+        )
+    for c in instruments.get("attention", []):
+        out[f"attention.{c['id']}"] = (
+            f"instructed-response check ({c['prompt']!r}): the mark given; {c['expected']} asked"
+        )
+    return out
+
+
+def export(db_url: str, out: Path, raw_ids: bool = False) -> dict[str, Any]:
+    """Write the four files to ``out``; returns counts and the hashes."""
+    from sqlalchemy.engine import make_url
+
+    try:
+        url = make_url(db_url)
+    except Exception:
+        url = None
+    if url is not None and url.get_backend_name() == "sqlite" and url.database and not Path(url.database).is_file():
+        raise ExportError(f"--db {db_url}: no such database file; give the URL the server was started with")
+    db = Database(db_url)
+    try:
+        meta = db.meta()
+        if "set_sha256" not in meta:
+            raise ExportError(f"--db {db_url}: holds no study (it was never served); check the URL")
+        salt = meta["set_sha256"]
+
+        def ext(value: str | None) -> str:
+            if value is None:
+                return ""
+            return value if raw_ids else hashlib.sha256(f"{salt}:{value}".encode()).hexdigest()[:16]
+
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ExportError(f"--out {out}: cannot create it ({exc.strerror})") from None
+        now = utcnow()
+        with db.session() as s:
+            people = {p.id: p for p in s.scalars(select(Participant).order_by(Participant.started_at))}
+            answered: dict[str, set[int]] = {}
+            n_rows = 0
+            with (out / "responses.csv").open("w", newline="", encoding="utf-8") as f:
+                w = csv.writer(f)
+                w.writerow(RESPONSE_COLUMNS)
+                for r in s.scalars(select(Response).order_by(Response.participant_id, Response.position, Response.id)):
+                    order = people[r.participant_id].order
+                    answered.setdefault(r.participant_id, set()).add(r.position)
+                    w.writerow(
+                        [
+                            r.participant_id,
+                            r.list_id,
+                            order[r.position]["position"],
+                            r.task,
+                            r.condition,
+                            r.view,
+                            r.item,
+                            r.measure,
+                            r.value,
+                            r.detail or "",
+                            r.rt_ms if r.rt_ms is not None else "",
+                            _iso(r.shown_at),
+                            _iso(r.submitted_at),
+                        ]
+                    )
+                    n_rows += 1
+            with (out / "participants.csv").open("w", newline="", encoding="utf-8") as f:
+                w = csv.writer(f)
+                w.writerow(PARTICIPANT_COLUMNS)
+                for p in people.values():
+                    attention = "" if p.attention_total is None else f"{p.attention_correct}/{p.attention_total}"
+                    passed = "" if p.attention_passed is None else str(p.attention_passed).lower()
+                    w.writerow(
+                        [
+                            p.id,
+                            p.list_id,
+                            status_of(p, now),
+                            p.stage,
+                            len(answered.get(p.id, ())),
+                            _iso(p.started_at),
+                            _iso(p.finished_at),
+                            _iso(p.last_seen_at),
+                            attention,
+                            passed,
+                            p.seed,
+                            ext(p.prolific_pid),
+                            ext(p.study_id),
+                            ext(p.session_id),
+                            p.comments or "",
+                        ]
+                    )
+            with (out / "events.jsonl").open("w", encoding="utf-8") as f:
+                for e in s.scalars(select(Event).order_by(Event.id)):
+                    pid = e.participant_id or ""
+                    record = {"id": e.id, "at": _iso(e.at), "participant": pid, "kind": e.kind}
+                    f.write(json.dumps(record | {"payload": json.loads(e.payload)}, ensure_ascii=False) + "\n")
+        instruments = json.loads(meta.get("instruments", "{}"))
+        codebook = {
+            "study": {"name": meta.get("study", ""), "sha256": meta.get("study_sha256", "")},
+            "stimulus_set": {"manifest_sha256": meta["set_sha256"]},
+            "instruments": {"source": instruments.get("source", ""), "sha256": instruments.get("sha256", "")},
+            "external_ids": "raw" if raw_ids else "sha256(set sha256 + ':' + id), first 16 hex digits",
+            "exported_at": _iso(now),
+            "files": {
+                "responses.csv": {"rows": n_rows, "columns": RESPONSE_COLUMNS},
+                "participants.csv": {"rows": len(people), "columns": PARTICIPANT_COLUMNS},
+                "events.jsonl": "the append-only event log, one JSON object per line, in order",
+            },
+            "measures": _measures(instruments),
+        }
+        (out / "codebook.json").write_text(json.dumps(codebook, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+        return {"responses": n_rows, "participants": len(people), "out": str(out), "set_sha256": meta["set_sha256"]}
+    finally:
+        db.close()
