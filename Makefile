@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test check bench clean
+.PHONY: run test check bench clean chromium postgresql
 
 # A native llama.cpp build crashes on these machines (the AMX kernel): pin the x86-64 kernels.
 ifeq ($(shell uname -m),x86_64)
@@ -24,7 +24,16 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(VENV)/bin/mentalist $(ARGS)
 
-test: $(STAMP)
+# System packages the tests drive for real, installed only when missing (CI runs as root on a fresh
+# machine): Debian's chromium (the study page end to end, through Playwright; never `playwright
+# install`) and PostgreSQL's server (the study database; the tests start their own cluster).
+chromium:
+	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
+
+postgresql:
+	ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || (apt-get update && apt-get install -y postgresql)
+
+test: $(STAMP) chromium postgresql
 	$(PY) -m ruff check .
 	$(PY) -m pytest -n 2 --dist loadgroup
 
