@@ -26,6 +26,7 @@ from core.study.instruments import Instruments
 from core.study.stimulus_set import StimulusSet
 
 EVENT_KINDS = ("video_error", "video_retry", "video_stalled", "page_hidden", "page_visible", "seek_blocked")
+TOUCH_EVERY = dt.timedelta(seconds=10)
 MAX_EVENTS = 2000  # per participant: the log stays bounded whatever a client sends
 
 
@@ -57,7 +58,9 @@ class Study:
         )
         self.expire = dt.timedelta(minutes=instruments.expire_minutes)
 
-    def _touch(self, p: Participant, now: dt.datetime) -> None:
+    def _touch(self, p: Participant, now: dt.datetime, force: bool = True) -> None:
+        if not force and now - p.last_seen_at < TOUCH_EVERY:
+            return  # a read alone writes (and syncs to disk) at most this often
         p.last_seen_at = now
         if p.status == "active":
             p.expires_at = now + self.expire
@@ -114,7 +117,7 @@ class Study:
         now = self.clock()
         with self.db.session.begin() as s:
             p = self._participant(s, token)
-            self._touch(p, now)
+            self._touch(p, now, force=False)
             return self._state(s, p, token, now)
 
     def consent(self, token: str, agree: bool) -> dict[str, Any]:

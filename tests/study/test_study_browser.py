@@ -1,0 +1,77 @@
+"""End to end in headless Chromium (Debian's, driven by Playwright): consent, a video to the end, the slider, stored."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from playwright.sync_api import sync_playwright
+from sqlalchemy import select
+
+from core.study.db import Database, Event, Response
+
+from .conftest import TOKEN
+from .server import Server
+
+# See ../shared/reference/stack-notes.md: without the networking flags Chromium floods the closed network.
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+CUES = re.compile(r"intentional|teleological|mechanistic|\bbare\b|plan_view|front_view|attention", re.I)
+
+
+def test_a_participant_in_chromium_watches_rates_and_is_stored(set_dir: Path, tmp_path: Path) -> None:
+    db_url = f"sqlite:///{tmp_path / 'study.db'}"
+    requests: list[str] = []
+    with Server(set_dir, db_url, TOKEN) as server, sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path="/usr/bin/chromium", headless=True, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page()
+            page.on("request", lambda r: requests.append(r.url))
+            page.goto(f"{server.url}/?PROLIFIC_PID=chromium1&STUDY_ID=s1&SESSION_ID=x1")
+            page.click("#agree")
+            page.click("#continue")
+            page.wait_for_selector("#video")
+            assert page.locator("#measures").is_hidden()  # no measures before the video has played
+            page.click("#play")
+            page.wait_for_selector("#measures:not([hidden])", timeout=60_000)
+            ended, current, duration = page.evaluate(
+                "() => { const v = document.getElementById('video'); return [v.ended, v.currentTime, v.duration]; }"
+            )
+            assert ended and duration > 1 and abs(current - duration) < 0.5
+            assert page.locator("#submit").is_disabled()
+            page.focus("#ist")
+            for _ in range(12):
+                page.keyboard.press("ArrowRight")
+            assert page.input_value("#ist") == "62"
+            rows = page.locator("table.gs tr").count()
+            for i in range(rows):
+                page.check(f"input[name=gs{i}][value='{1 + i % 5}']")
+            assert page.locator("#submit").is_disabled()  # the free text is still empty
+            page.fill("#why", "It was asked to go to the table, so it went there.")
+            page.click("#submit")
+            page.wait_for_function("() => document.getElementById('status')?.textContent === 'Video 2 of 4'")
+            text = page.inner_text("body")
+            assert not CUES.search(text) and "Video 2 of 4" in text
+            # a reload resumes at the second item, from the server's state
+            page.reload()
+            page.wait_for_function("() => document.getElementById('status')?.textContent === 'Video 2 of 4'")
+        finally:
+            browser.close()
+    assert requests and all(u.startswith(server.url) for u in requests), [u for u in requests if server.url not in u]
+    db = Database(db_url)
+    with db.session() as s:
+        got = {r.measure: r.value for r in s.scalars(select(Response).where(Response.position == 0))}
+        kinds = [e.kind for e in s.scalars(select(Event))]
+    db.close()
+    assert got["video"] == "ended" and got["ist_handle"] == "62" and got["ist_start"] == "50"
+    assert got["ist"] == ("62" if got["ist_side"] == "mentalistic_right" else "38")
+    assert int(got["ist_first_move_ms"]) >= 0 and got["why"] == "It was asked to go to the table, so it went there."
+    assert sum(1 for m in got if m.startswith(("godspeed.", "attention."))) == rows
+    assert "video_error" not in kinds and kinds.count("response") == 1
