@@ -161,6 +161,9 @@ def _register_optional() -> None:
     from bench.export import bench_export
 
     BENCHMARKS["export"] = bench_export
+    from bench.study import bench_study
+
+    BENCHMARKS["study"] = bench_study
     try:
         from bench.language import bench_language
     except ImportError:

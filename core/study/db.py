@@ -8,8 +8,11 @@ what a participant answered.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
+import threading
+from collections.abc import Iterator
 from typing import Any
 
 from sqlalchemy import (
@@ -28,7 +31,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError, NoSuchModuleError, SQLAlchemyError
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, sessionmaker
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 
 SCHEMA_VERSION = "1"
 APPEND_ONLY = ("responses", "events")
@@ -212,6 +215,15 @@ class Database:
             reason = str(getattr(exc, "orig", exc)).strip().splitlines()[0] if str(exc) else type(exc).__name__
             raise DatabaseError(f"--db {make_url(self.url).render_as_string()}: cannot open it ({reason})") from None
         self.session = sessionmaker(self.engine, expire_on_commit=False)
+        # SQLite has one writer at a time, and its busy handler waits by sleeping (up to 100 ms a
+        # try): under 50 concurrent requests that sleep dominates. Queue on a lock in-process instead.
+        self._lock = threading.Lock() if self.dialect == "sqlite" else contextlib.nullcontext()
+
+    @contextlib.contextmanager
+    def transaction(self) -> Iterator[Session]:
+        """A session in one transaction, committed on leaving (rolled back on an exception)."""
+        with self._lock, self.session.begin() as s:
+            yield s
 
     @property
     def dialect(self) -> str:
@@ -228,7 +240,7 @@ class Database:
 
         ``facts`` (the study file's hash, the instruments) are kept from the first run on.
         """
-        with self.session.begin() as s:
+        with self.transaction() as s:
             row = s.get(Meta, "set_sha256")
             if row is None:
                 s.add(Meta(key="set_sha256", value=set_sha256))
@@ -243,7 +255,7 @@ class Database:
                 )
 
     def meta(self) -> dict[str, str]:
-        with self.session() as s:
+        with self.transaction() as s:
             return {m.key: m.value for m in s.query(Meta).all()}
 
     def close(self) -> None:

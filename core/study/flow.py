@@ -16,7 +16,7 @@ import uuid
 from collections.abc import Callable
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -78,7 +78,7 @@ class Study:
         """A new participant on the least-filled list, or the same one again for the same external id."""
         token, now = secrets.token_urlsafe(24), self.clock()
         key = f"{prolific_pid}\x1f{study_id or ''}" if prolific_pid else None
-        with self.db.session.begin() as s:
+        with self.db.transaction() as s:
             self.db.lock_assignment(s)
             p = s.scalar(select(Participant).where(Participant.external_key == key)) if key else None
             if p is not None:
@@ -115,14 +115,14 @@ class Study:
     def state(self, token: str) -> dict[str, Any]:
         """Where the participant is: what a reload shows (the server's state, never the page's)."""
         now = self.clock()
-        with self.db.session.begin() as s:
+        with self.db.transaction() as s:
             p = self._participant(s, token)
             self._touch(p, now, force=False)
             return self._state(s, p, token, now)
 
     def consent(self, token: str, agree: bool) -> dict[str, Any]:
         now = self.clock()
-        with self.db.session.begin() as s:
+        with self.db.transaction() as s:
             p = self._participant(s, token)
             self._touch(p, now)
             if p.stage == "consent":
@@ -135,7 +135,7 @@ class Study:
 
     def instructions_done(self, token: str) -> dict[str, Any]:
         now = self.clock()
-        with self.db.session.begin() as s:
+        with self.db.transaction() as s:
             p = self._participant(s, token)
             self._touch(p, now)
             if p.stage == "instructions":
@@ -151,7 +151,7 @@ class Study:
         """
         now = self.clock()
         try:
-            with self.db.session.begin() as s:
+            with self.db.transaction() as s:
                 p = self._participant(s, token)
                 if position < p.position:
                     return {"accepted": {"position": position, "duplicate": True}, **self._state(s, p, token, now)}
@@ -161,7 +161,7 @@ class Study:
                 if pres is None:
                     raise StudyError(409, f"item {position} was not shown yet; fetch the state first")
                 rows = self._rows(p, pres, answer, now)
-                s.add_all(rows)
+                s.execute(insert(Response), rows)  # one executemany, not an ORM object per measure
                 p.position += 1
                 if p.position >= len(p.order):
                     p.stage = "debrief"
@@ -174,26 +174,26 @@ class Study:
             return {"accepted": {"position": position, "duplicate": True}, **self.state(token)}
         return {"accepted": {"position": position, "duplicate": False}, **state}
 
-    def _rows(self, p: Participant, pres: Presentation, a: dict[str, Any], now: dt.datetime) -> list[Response]:
+    def _rows(self, p: Participant, pres: Presentation, a: dict[str, Any], now: dt.datetime) -> list[dict[str, Any]]:
         item, layout = p.order[pres.position], json.loads(pres.layout_json)
         ins = self.ins
 
-        def row(measure: str, value: Any, detail: dict[str, Any] | None = None) -> Response:
-            return Response(
-                participant_id=p.id,
-                list_id=p.list_id,
-                position=pres.position,
-                task=item["task"],
-                condition=item["condition"],
-                view=item["view"],
-                item=item["item"],
-                measure=measure,
-                value=str(value),
-                detail=json.dumps(detail, ensure_ascii=False) if detail is not None else None,
-                rt_ms=a.get("measures_ms"),
-                shown_at=pres.shown_at,
-                submitted_at=now,
-            )
+        def row(measure: str, value: Any, detail: dict[str, Any] | None = None) -> dict[str, Any]:
+            return {
+                "participant_id": p.id,
+                "list_id": p.list_id,
+                "position": pres.position,
+                "task": item["task"],
+                "condition": item["condition"],
+                "view": item["view"],
+                "item": item["item"],
+                "measure": measure,
+                "value": str(value),
+                "detail": json.dumps(detail, ensure_ascii=False) if detail is not None else None,
+                "rt_ms": a.get("measures_ms"),
+                "shown_at": pres.shown_at,
+                "submitted_at": now,
+            }
 
         video = a["video"]
         if video["status"] == "failed":
@@ -234,7 +234,7 @@ class Study:
     def debrief(self, token: str, comments: str = "") -> dict[str, Any]:
         """Finish: the attention result, a completion code, status completed."""
         now = self.clock()
-        with self.db.session.begin() as s:
+        with self.db.transaction() as s:
             p = self._participant(s, token)
             if p.stage == "debrief":
                 checks = s.scalars(
@@ -256,7 +256,7 @@ class Study:
         """A client-side happening (a video that failed to load, a stall): appended to the log."""
         if kind not in EVENT_KINDS:
             raise StudyError(422, f"kind must be one of {', '.join(EVENT_KINDS)}")
-        with self.db.session.begin() as s:
+        with self.db.transaction() as s:
             p = self._participant(s, token, lock=False)
             n = s.scalar(select(func.count()).select_from(Event).where(Event.participant_id == p.id))
             if (n or 0) >= MAX_EVENTS:
@@ -265,7 +265,7 @@ class Study:
 
     def media(self, token: str, position: int, kind: str) -> str:
         """The set's relative path of a medium the participant may load now (their current or a past item)."""
-        with self.db.session() as s:
+        with self.db.transaction() as s:
             p = self._participant(s, token, lock=False)
             order = p.order
             if (

@@ -29,7 +29,7 @@ def progress(study: Study, now: dt.datetime | None = None) -> dict[str, Any]:
         for lid in study.sset.list_ids
     }
     participants = []
-    with study.db.session() as s:
+    with study.db.transaction() as s:
         for p in s.scalars(select(Participant).order_by(Participant.started_at)):
             st = status_of(p, now)
             row = lists.setdefault(p.list_id, dict.fromkeys((*STATUSES, "excluded"), 0) | {"items": 0})
@@ -61,7 +61,7 @@ def progress(study: Study, now: dt.datetime | None = None) -> dict[str, Any]:
 
 def participant_detail(study: Study, participant_id: str) -> dict[str, Any] | None:
     """A participant's list, order and, for each item served, its layout (sides, rows, attention checks)."""
-    with study.db.session() as s:
+    with study.db.transaction() as s:
         p = s.get(Participant, participant_id)
         if p is None:
             return None

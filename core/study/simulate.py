@@ -43,6 +43,7 @@ class BotConfig:
     effects: dict[str, float] = field(default_factory=dict)
     researcher_token: str = ""
     patience: float = 60.0  # seconds a bot keeps retrying an unreachable server
+    think: float = 0.0  # mean seconds a bot waits before each step (0: as fast as the server answers)
     on_accepted: Callable[[dict[str, Any]], None] | None = None  # one call per response the server acknowledged
 
 
@@ -98,7 +99,10 @@ class Bot:
         self.token, st = started["token"], started["state"]
         self.result.participant = st["participant"]
         p = f"/api/p/{self.token}"
+        think = random.Random(f"{cfg.seed}:{self.index}:think")
         while st["stage"] not in ("complete", "declined"):
+            if cfg.think:
+                await asyncio.sleep(cfg.think * (0.5 + think.random()))
             stage = st["stage"]
             if stage == "consent":
                 st = await self._json("POST", f"{p}/consent", {"agree": True})

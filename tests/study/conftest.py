@@ -7,12 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from bench.study_support import build_set
 from core.study.db import Database
 from core.study.flow import Study
 from core.study.instruments import load_instruments
 from core.study.stimulus_set import StimulusSet, load_stimulus_set
-
-from .build_set import build_set
 
 TOKEN = "researcher-" + secrets.token_hex(8)
 

@@ -8,10 +8,10 @@ from pathlib import Path
 from playwright.sync_api import sync_playwright
 from sqlalchemy import select
 
+from bench.study_support import Server
 from core.study.db import Database, Event, Response
 
 from .conftest import TOKEN
-from .server import Server
 
 # See ../shared/reference/stack-notes.md: without the networking flags Chromium floods the closed network.
 CHROMIUM_ARGS = [

@@ -10,6 +10,7 @@ import pytest
 from sqlalchemy import select, text
 from sqlalchemy.exc import DatabaseError as SQLDatabaseError
 
+from bench.study_support import new_database, postgres_server
 from core.study.db import Database, Participant, Response
 from core.study.flow import Study
 from core.study.instruments import load_instruments
@@ -17,7 +18,6 @@ from core.study.simulate import WHY_ANSWERS, BotConfig, simulate
 from web.app import create_app
 
 from .conftest import TOKEN
-from .pg import new_database, postgres_server
 
 
 @pytest.fixture(scope="module")

@@ -11,12 +11,12 @@ from pathlib import Path
 import httpx
 from sqlalchemy import select
 
+from bench.study_support import Server
 from core.study.db import Database, Participant, Response
 from core.study.simulate import BotConfig, simulate
 from tui.cli import main
 
 from .conftest import TOKEN
-from .server import Server
 
 
 def test_simulate_cli_then_export_cli(set_dir: Path, tmp_path: Path, capsys) -> None:
