@@ -16,9 +16,10 @@ import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import httpx
+if TYPE_CHECKING:
+    import httpx  # imported where used: httpx pulls in rich (its CLI), and core stays headless
 
 # Free-text answers, some of them hostile, to check they are stored verbatim.
 WHY_ANSWERS = (
@@ -70,6 +71,8 @@ class Bot:
         """One request, retried with backoff while the server is unreachable or restarting."""
         rng = random.Random(f"{self.config.seed}:{self.index}:backoff:{self.result.retries}")
         deadline, delay = time.monotonic() + self.config.patience, 0.05
+        import httpx
+
         headers = {"authorization": f"Bearer {self.config.researcher_token}"} if researcher else None
         while True:
             try:
@@ -118,6 +121,8 @@ class Bot:
         return self.result
 
     async def _item(self, st: dict[str, Any]) -> dict[str, Any]:
+        import httpx
+
         pos = st["position"]
         detail = await self._json("GET", f"/researcher/api/participants/{self.result.participant}", researcher=True)
         self.result.list_id = detail["list_id"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
 from playwright.sync_api import sync_playwright
 from sqlalchemy import select
 
@@ -12,6 +13,8 @@ from bench.study_support import Server
 from core.study.db import Database, Event, Response
 
 from .conftest import TOKEN
+
+pytestmark = pytest.mark.slow
 
 # See ../shared/reference/stack-notes.md: without the networking flags Chromium floods the closed network.
 CHROMIUM_ARGS = [

@@ -19,6 +19,8 @@ from web.app import create_app
 
 from .conftest import TOKEN
 
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("study-fuzz")]
+
 
 @pytest.fixture(scope="module")
 def fuzz_study(sset, tmp_path_factory):

@@ -9,6 +9,7 @@ from collections import Counter
 from pathlib import Path
 
 import httpx
+import pytest
 from sqlalchemy import select
 
 from bench.study_support import Server
@@ -17,6 +18,8 @@ from core.study.simulate import BotConfig, simulate
 from tui.cli import main
 
 from .conftest import TOKEN
+
+pytestmark = pytest.mark.slow
 
 
 def test_simulate_cli_then_export_cli(set_dir: Path, tmp_path: Path, capsys) -> None:
@@ -99,6 +102,8 @@ def test_a_server_killed_mid_study_loses_no_acknowledged_response(set_dir: Path,
         people = s.scalars(select(Participant)).all()
     db.close()
     acked = {(a["participant"], a["position"] - 1) for a in accepted}
-    assert len(acked) == 12 * 4 and acked <= stored
+    # every acknowledged response is stored; a few stored ones may have lost their acknowledgement
+    # to the kill (the bot then resumed past them), never the other way round
+    assert acked <= stored and len(acked) >= 12 * 4 - kills * 6
     assert len(stored) == 12 * 4 and len(people) == 12 and {p.status for p in people} == {"completed"}
     assert sorted(Counter(p.list_id for p in people).values()) == [4, 4, 4]
