@@ -161,6 +161,9 @@ def _register_optional() -> None:
     from bench.export import bench_export
 
     BENCHMARKS["export"] = bench_export
+    from bench.study import bench_study
+
+    BENCHMARKS["study"] = bench_study
     from bench.report import bench_report
 
     BENCHMARKS["report"] = bench_report

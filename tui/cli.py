@@ -447,11 +447,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", help="comma-separated groups: sim,planner,language,app,export,...")
     p.set_defaults(func=cmd_bench)
 
-    # The study group; the web study's CLI (tui/cli_study.py) adds serve/simulate/export beside these.
-    p = sub.add_parser("study", help="the study: lab sessions, the report")
     from tui.cli_lab import register as register_lab
+    from tui.cli_study import register as register_study
 
-    register_lab(p.add_subparsers(dest="study_command", required=True))
+    register_lab(register_study(sub))  # serve, simulate, export; then lab and report
     return parser
 
 

@@ -7,6 +7,7 @@ item's position, so the server can rebuild exactly what a participant was shown.
 
 from __future__ import annotations
 
+import hashlib
 import random
 import tomllib
 from dataclasses import dataclass
@@ -64,13 +65,29 @@ class Instruments:
             rows.append({"id": g.id, "left": left, "right": right, "reversed": reversed_})
         if position in attention_positions:
             check = self.attention[attention_positions.index(position) % len(self.attention)]
-            rows.insert(rng.randrange(len(rows) + 1), {"id": f"attention.{check.id}", "left": check.prompt, "right": ""})
+            rows.insert(
+                rng.randrange(len(rows) + 1), {"id": f"attention.{check.id}", "left": check.prompt, "right": ""}
+            )
         return {"side": rng.choice(SIDES), "rows": rows}
 
     def attention_positions(self, seed: int, n_items: int) -> list[int]:
         """The item positions (indexes in the participant's order) that carry an attention check."""
         k = min(self.attention_count, n_items)
         return sorted(random.Random(f"{seed}:attention").sample(range(n_items), k))
+
+    def describe(self) -> dict[str, Any]:
+        """The measures as the codebook needs them (kept in the database when the study starts)."""
+        return {
+            "source": str(self.source),
+            "sha256": hashlib.sha256(self.source.read_bytes()).hexdigest(),
+            "ist": self.ist,
+            "godspeed": {
+                "points": self.points,
+                "items": [{"id": g.id, "scale": g.scale, "left": g.left, "right": g.right} for g in self.godspeed],
+            },
+            "attention": [{"id": c.id, "prompt": c.prompt, "expected": c.expected} for c in self.attention],
+            "why": {"prompt": self.why_prompt, "max_chars": self.why_max_chars},
+        }
 
     def check(self, check_id: str) -> AttentionCheck:
         return next(c for c in self.attention if c.id == check_id)
@@ -89,7 +106,9 @@ def load_instruments(path: Path | str | None = None) -> Instruments:
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise InstrumentsError(f"{path}: no such file; give an instruments .toml (see instruments/default.toml)") from None
+        raise InstrumentsError(
+            f"{path}: no such file; give an instruments .toml (see instruments/default.toml)"
+        ) from None
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise InstrumentsError(f"{path}: not valid TOML ({exc})") from None
 
