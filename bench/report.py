@@ -62,15 +62,19 @@ def power_table(
     return rows
 
 
-def _print_table(rows: list[dict[str, Any]], reps: int, participant_sd: float, task_sd: float) -> None:
-    print(f"machine: {machine()}")
-    print(
-        f"design: {len(Design().tasks)} tasks x {len(Design().views)} views, conditions bare + 3 frames "
-        f"(Latin square, 4 lists); slider noise sd {100 / 6:.1f} (the bots'), participant sd {participant_sd:g}, "
-        f"task sd {task_sd:g}; {reps} simulated studies per N; hit = condition[intentional] > 0, p < .05"
-    )
-    print("| effect (points) | N for 80% power | power at the N tried |")
-    print("|---|---|---|")
+def _print_table(
+    rows: list[dict[str, Any]], reps: int, participant_sd: float, task_sd: float, header: bool = True
+) -> None:
+    if header:
+        print(f"machine: {machine()}")
+        print(
+            f"design: {len(Design().tasks)} tasks x {len(Design().views)} views, conditions bare + 3 frames "
+            f"(Latin square, 4 lists); slider noise sd {100 / 6:.1f} (the bots'), participant sd "
+            f"{participant_sd:g}, task sd {task_sd:g}; {reps} simulated studies per N; "
+            "hit = condition[intentional] > 0, p < .05"
+        )
+        print("| effect (points) | N for 80% power | power at the N tried |")
+        print("|---|---|---|")
     for r in rows:
         tried = ", ".join(f"N={n}: {p:.0%}" for n, p in r["power"].items())
         print(f"| {r['effect']:g} | {r['n_needed'] if r['n_needed'] else '> ' + str(max(r['power']))} | {tried} |")
@@ -124,12 +128,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench.report: --effects {args.effects!r}: give numbers separated by commas", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    rows = power_table(effects, reps=args.reps, seed=args.seed, participant_sd=args.participant_sd,
-                       task_sd=args.task_sd, workers=args.workers)  # fmt: skip
+    rows = []
+    for i, effect in enumerate(effects):  # one effect at a time, each row printed as soon as it is known
+        rows += power_table((effect,), reps=args.reps, seed=args.seed, participant_sd=args.participant_sd,
+                            task_sd=args.task_sd, workers=args.workers)  # fmt: skip
+        if not args.json:
+            _print_table(rows[-1:], args.reps, args.participant_sd, args.task_sd, header=i == 0)
+            sys.stdout.flush()
     if args.json:
         print(json.dumps({"machine": machine(), "reps": args.reps, "rows": rows}, indent=2))
     else:
-        _print_table(rows, args.reps, args.participant_sd, args.task_sd)
         print(f"({time.perf_counter() - t0:.0f} s)")
     return 0
 

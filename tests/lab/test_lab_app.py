@@ -48,7 +48,7 @@ async def _type(pilot, text: str) -> None:
     await pilot.press("enter")
 
 
-async def _wait_for(pilot, predicate, timeout: float = 60.0) -> None:
+async def _wait_for(pilot, predicate, timeout: float = 180.0) -> None:  # generous: 2 loaded cores
     end = time.monotonic() + timeout
     while not predicate():
         if time.monotonic() > end:

@@ -18,6 +18,7 @@ from textual.app import App
 from textual.binding import Binding
 from textual.command import Hit, Hits, Provider
 from textual.containers import Horizontal, Vertical
+from textual.css.query import NoMatches
 from textual.widgets import Footer
 
 from core.study.instruments import Instruments
@@ -113,7 +114,10 @@ class LabApp(MentalistApp, inherit_bindings=False):
     def on_mentalist_app_session_update(self, message: MentalistApp.SessionUpdate) -> None:
         message.prevent_default()  # MentalistApp's handler would tag the turn and show the notices
         event = message.event
-        chat = self.screen_stack[0].query_one(ChatPane)  # also while the palette is open
+        try:
+            chat = self.screen_stack[0].query_one(ChatPane)  # also while the palette is open
+        except (NoMatches, IndexError):  # the app is closing
+            return
         if event.kind == "utterance":
             self.utterances.append(event.data)
             chat.add_robot("", event.data["text"], "")
