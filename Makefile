@@ -25,7 +25,7 @@ run: $(STAMP)
 	$(VENV)/bin/mentalist $(ARGS)
 
 # System packages the tests drive for real, installed only when missing (CI runs as root on a fresh
-# machine): Debian's chromium (the study page end to end, through Playwright; never `playwright
+# machine): Debian's chromium (the study page and the stimulus preview end to end, through Playwright; never `playwright
 # install`) and PostgreSQL's server (the study database; the tests start their own cluster).
 chromium:
 	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)

@@ -103,7 +103,7 @@ def bench_planner(quick: bool = False) -> list[Figure]:
 def long_recording(minutes: float, path: Path) -> Path:
     """A recording of ``minutes`` of sim time with a new random goal whenever the robot is idle."""
     from core.language.backends import make_backend
-    from core.session.script import build_core
+    from core.session.builder import build_core
 
     if path.exists():
         return path
@@ -159,8 +159,10 @@ BENCHMARKS: dict[str, Callable[[bool], list[Figure]]] = {
 def _register_optional() -> None:
     # Benchmarks whose modules pull in heavier dependencies (video, models) load lazily.
     from bench.export import bench_export
+    from bench.stimuli import bench_stimuli
 
     BENCHMARKS["export"] = bench_export
+    BENCHMARKS["stimuli"] = bench_stimuli
     from bench.study import bench_study
 
     BENCHMARKS["study"] = bench_study

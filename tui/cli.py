@@ -47,6 +47,7 @@ def cmd_worlds(args: argparse.Namespace) -> int:
 
 def cmd_goto(args: argparse.Namespace) -> int:
     from core.nav.drive import drive_to
+    from core.nav.status import GoalStatus
 
     world = _world(args.world)
     if args.waypoint not in world.waypoint_ids:
@@ -69,7 +70,7 @@ def cmd_goto(args: argparse.Namespace) -> int:
         print(f"  goal                  x={r.goal.x:.3f} y={r.goal.y:.3f} yaw={r.goal.yaw:.3f}")
         print(f"  position error {r.position_error:.3f} m (truth to goal), belief error {r.belief_error:.3f} m")
         print(f"  path length {r.path_length:.2f} m (plan {r.plan_length:.2f} m), recoveries {r.recoveries}")
-    return 0 if report.status == "SUCCEEDED" else 1
+    return 0 if report.status == GoalStatus.SUCCEEDED.name else 1
 
 
 def cmd_script(args: argparse.Namespace) -> int:
@@ -80,7 +81,7 @@ def cmd_script(args: argparse.Namespace) -> int:
     try:
         scenario = load_scenario(args.scenario)
         if args.frame:
-            from core.session.session import FramePolicy
+            from core.session.policy import FramePolicy
 
             FramePolicy(args.frame)  # validates the name before anything starts
     except (ScenarioError, ValueError) as exc:
@@ -125,7 +126,8 @@ def cmd_script(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from core.recording.recorder import RecordingError, inspect
+    from core.recording.errors import RecordingError
+    from core.recording.reader import inspect
 
     try:
         info = inspect(args.recording)
@@ -175,7 +177,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from core.recording.recorder import RecordingError
+    from core.recording.errors import RecordingError
 
     try:
         from tui.replay_app import ReplayApp
@@ -227,7 +229,7 @@ def _frames_arg(text: str) -> list[str]:
 
 def cmd_renarrate(args: argparse.Namespace) -> int:
     from core.language.backends import BackendError
-    from core.recording.recorder import RecordingError
+    from core.recording.errors import RecordingError
     from core.stimuli.renarrate import renarrate
 
     frame = _frames_arg(args.frame)[0]
@@ -254,7 +256,7 @@ def cmd_renarrate(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from core.recording.recorder import RecordingError
+    from core.recording.errors import RecordingError
     from core.stimuli.export import ExportError, export
 
     frames = _frames_arg(args.frames)
@@ -290,7 +292,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_audit(args: argparse.Namespace) -> int:
-    from core.recording.recorder import RecordingError
+    from core.recording.errors import RecordingError
     from core.stimuli.audit import audit_recording, format_audit
 
     try:
@@ -446,6 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.add_argument("--only", help="comma-separated groups: sim,planner,language,app,export,...")
     p.set_defaults(func=cmd_bench)
+    __import__("tui.cli_stimuli").cli_stimuli.register(sub)  # stimuli build|check
 
     from tui.cli_lab import register as register_lab
     from tui.cli_study import register as register_study

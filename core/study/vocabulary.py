@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from functools import cache
 
-from core.language.rules.interpreter import expand_contractions, load_prompt, stem
+from core.language.rules.text import expand_contractions, load_prompt, stem
 
 GROUPS = ("mental", "purpose", "operational")  # the stances' vocabularies; first_person is the speaker's, not counted
 _WORD = re.compile(r"[a-z0-9]+")

@@ -10,7 +10,7 @@ import pytest
 from sqlalchemy import select
 from textual.widgets import Input
 
-from core.recording.recorder import inspect
+from core.recording.reader import inspect
 from core.session.session import SessionEvent
 from core.study.db import Database, Event, Participant, Response
 from core.study.lab import FRAMES, LabError, LabSession

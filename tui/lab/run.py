@@ -57,8 +57,7 @@ def build_lab(
 ) -> LabLaunch:
     """Assign (or find) the participant and build their app: the live session, or the questionnaire."""
     from core.language.backends import BackendError, make_backend
-    from core.session.script import build_core
-    from core.session.session import Session
+    from core.session.builder import SessionConfig, build_session
     from core.world import WorldError, load_world
     from tui.app import AppConfig
     from tui.lab.app import LabApp, QuestionnaireApp
@@ -98,12 +97,12 @@ def build_lab(
         "frame_locked": "true",
         "study_minutes": f"{minutes:g}",
     }
-    core = build_core(world, seed=seed, frame=a.frame, backend=backend, out=out, metadata=meta)
-    session = Session(core, realtime=True, speed=speed)
+    config = SessionConfig(world, seed, a.frame, record_to=out, speed=speed, metadata=tuple(meta.items()))
+    session = build_session(config, backend)  # the one composition root; the session owns the backend now
     lab.set_recording(a.participant_id, str(out))
-    config = AppConfig(world=world, frame=a.frame, llm=llm, seed=seed, recordings_dir=recordings, speed=speed,
-                       show_lidar=lab_settings.show_lidar)  # fmt: skip
-    app = LabApp(config, session, out, lab, a, ins, lab_settings, minutes)
+    app_config = AppConfig(world=world, frame=a.frame, llm=llm, seed=seed, recordings_dir=recordings, speed=speed,
+                           show_lidar=lab_settings.show_lidar)  # fmt: skip
+    app = LabApp(app_config, session, out, lab, a, ins, lab_settings, minutes)
     return LabLaunch(app, db, session, out)
 
 
