@@ -7,9 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-CHROMIUM := /usr/bin/chromium
-
-.PHONY: run test check bench clean system-deps
+.PHONY: run test check bench clean system-deps chromium postgresql
 
 # Mesa's EGL and its software rasteriser llvmpipe: the lit front view (core/sim/renderer.py).
 # Installed when missing and we are root (CI); otherwise the camera falls back to TinyRenderer.
@@ -29,20 +27,23 @@ $(STAMP): pyproject.toml
 
 system-deps:
 	@if command -v dpkg >/dev/null 2>&1 && ! dpkg -s $(MESA_PKGS) >/dev/null 2>&1; then \
-	  if [ "$$(id -u)" = 0 ]; then apt-get update -q && apt-get install -y -q $(MESA_PKGS); \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $(MESA_PKGS); \
 	  else echo "apt-get install $(MESA_PKGS) for the lit front view (TinyRenderer without them)"; fi; \
 	fi
 
 run: $(STAMP) system-deps
 	$(VENV)/bin/mentalist $(ARGS)
 
-# The stimulus preview's browser test drives Debian's chromium (Playwright cannot download its
-# own here); installed only when missing (CI runs as root on a fresh machine).
-$(CHROMIUM):
-	@command -v apt-get >/dev/null || { echo "install chromium at $(CHROMIUM) (Debian: apt-get install chromium)"; exit 1; }
-	apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
+# System packages the tests drive for real, installed only when missing (CI runs as root on a fresh
+# machine): Debian's chromium (the study page and the stimulus preview end to end, through Playwright; never `playwright
+# install`) and PostgreSQL's server (the study database; the tests start their own cluster).
+chromium:
+	command -v chromium >/dev/null || (apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium)
 
-test: $(STAMP) system-deps $(CHROMIUM)
+postgresql:
+	ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || (apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q postgresql)
+
+test: $(STAMP) system-deps chromium postgresql
 	$(PY) -m ruff check .
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -n 2 --dist loadgroup

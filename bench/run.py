@@ -163,6 +163,12 @@ def _register_optional() -> None:
 
     BENCHMARKS["export"] = bench_export
     BENCHMARKS["stimuli"] = bench_stimuli
+    from bench.study import bench_study
+
+    BENCHMARKS["study"] = bench_study
+    from bench.report import bench_report
+
+    BENCHMARKS["report"] = bench_report
     try:
         from bench.language import bench_language
     except ImportError:

@@ -455,6 +455,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", help="comma-separated groups: sim,planner,language,app,export,...")
     p.set_defaults(func=cmd_bench)
     __import__("tui.cli_stimuli").cli_stimuli.register(sub)  # stimuli build|check
+
+    from tui.cli_lab import register as register_lab
+    from tui.cli_study import register as register_study
+
+    register_lab(register_study(sub))  # serve, simulate, export; then lab and report
     return parser
 
 
@@ -479,4 +484,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as tui.cli (not __main__), so that the UsageError the command modules raise is the one caught here.
+    from tui.cli import main as _main
+
+    sys.exit(_main())

@@ -48,6 +48,8 @@ class SessionConfig:
     # prompt is waited for rather than answered by the rules.
     wait_for_model: bool = False
     renderer: str = "auto"  # the camera's: "auto" (EGL where it starts), "egl" or "tiny" (core.sim.renderer)
+    # Added to the recording's metadata: a study's pseudonymous participant and assigned frame.
+    metadata: tuple[tuple[str, str], ...] = ()
 
 
 def build_session(config: SessionConfig, backend: LanguageBackend | None = None) -> Session:
@@ -77,7 +79,7 @@ def build_session(config: SessionConfig, backend: LanguageBackend | None = None)
             scenario=config.scenario,
             renderer=robot.sim.renderer,
         )
-        recorder = _open_recorder(Path(config.record_to), meta)
+        recorder = _open_recorder(Path(config.record_to), meta | dict(config.metadata))
     core = SessionCore(
         world,
         backend,
