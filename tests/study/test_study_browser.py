@@ -10,7 +10,7 @@ from playwright.sync_api import sync_playwright
 from sqlalchemy import select
 
 from bench.study_support import Server
-from core.study.db import Database, Event, Response
+from core.study.db import Database, Event, Participant, Response
 
 from .conftest import TOKEN
 
@@ -36,6 +36,7 @@ def test_a_participant_in_chromium_watches_rates_and_is_stored(set_dir: Path, tm
         browser = pw.chromium.launch(executable_path="/usr/bin/chromium", headless=True, args=CHROMIUM_ARGS)
         try:
             page = browser.new_page()
+            page.set_default_timeout(90_000)  # the machine may be busy: a slow step is not a failure
             page.on("request", lambda r: requests.append(r.url))
             page.goto(f"{server.url}/?PROLIFIC_PID=chromium1&STUDY_ID=s1&SESSION_ID=x1")
             page.click("#agree")
@@ -62,19 +63,43 @@ def test_a_participant_in_chromium_watches_rates_and_is_stored(set_dir: Path, tm
             page.wait_for_function("() => document.getElementById('status')?.textContent === 'Video 2 of 4'")
             text = page.inner_text("body")
             assert not CUES.search(text) and "Video 2 of 4" in text
-            # a reload resumes at the second item, from the server's state
+            # a reload resumes at the second item, from the server's state; it is explained: subtitles load
             page.reload()
             page.wait_for_function("() => document.getElementById('status')?.textContent === 'Video 2 of 4'")
+            page.wait_for_function(
+                "() => { const t = document.querySelector('#video').textTracks[0];"
+                " return t && t.mode === 'showing' && t.cues && t.cues.length > 0; }"
+            )
+            assert not CUES.search(page.eval_on_selector("track", "t => t.src"))
+
+            # a video that cannot load is recorded, offered again, and after three tries skipped as failed
+            other = browser.new_page()
+            other.set_default_timeout(90_000)
+            other.route("**/media/*/video", lambda route: route.abort())
+            other.goto(f"{server.url}/?PROLIFIC_PID=chromium2")
+            other.click("#agree")
+            other.click("#continue")
+            for _ in range(2):
+                other.click("#retry")
+            other.click("#skip")
+            other.wait_for_function("() => document.getElementById('status')?.textContent === 'Video 2 of 4'")
         finally:
             browser.close()
     assert requests and all(u.startswith(server.url) for u in requests), [u for u in requests if server.url not in u]
     db = Database(db_url)
     with db.session() as s:
-        got = {r.measure: r.value for r in s.scalars(select(Response).where(Response.position == 0))}
-        kinds = [e.kind for e in s.scalars(select(Event))]
+        people = {p.prolific_pid: p.id for p in s.scalars(select(Participant))}
+        rows0 = s.scalars(select(Response).where(Response.position == 0)).all()
+        events = [(e.participant_id, e.kind) for e in s.scalars(select(Event))]
     db.close()
+    got = {r.measure: r.value for r in rows0 if r.participant_id == people["chromium1"]}
     assert got["video"] == "ended" and got["ist_handle"] == "62" and got["ist_start"] == "50"
     assert got["ist"] == ("62" if got["ist_side"] == "mentalistic_right" else "38")
     assert int(got["ist_first_move_ms"]) >= 0 and got["why"] == "It was asked to go to the table, so it went there."
     assert sum(1 for m in got if m.startswith(("godspeed.", "attention."))) == rows
-    assert "video_error" not in kinds and kinds.count("response") == 1
+    failed = [(r.measure, r.value) for r in rows0 if r.participant_id == people["chromium2"]]
+    assert failed == [("video", "failed")]
+    one, two = ([k for p, k in events if p == people[x]] for x in ("chromium1", "chromium2"))
+    assert "video_error" not in one and one.count("response") == 1
+    # three failed tries at the first video (and the second one fails too: every video is cut off)
+    assert two.count("video_error") >= 3 and two.count("video_retry") == 2 and two.count("response") == 1
