@@ -60,12 +60,12 @@ def test_a_participant_in_chromium_watches_rates_and_is_stored(set_dir: Path, tm
             assert page.locator("#submit").is_disabled()  # the free text is still empty
             page.fill("#why", "It was asked to go to the table, so it went there.")
             page.click("#submit")
-            page.wait_for_function("() => document.getElementById('status')?.textContent === 'Video 2 of 4'")
+            page.wait_for_function("() => document.getElementById('progress')?.textContent === 'Video 2 of 4'")
             text = page.inner_text("body")
             assert not CUES.search(text) and "Video 2 of 4" in text
             # a reload resumes at the second item, from the server's state; it is explained: subtitles load
             page.reload()
-            page.wait_for_function("() => document.getElementById('status')?.textContent === 'Video 2 of 4'")
+            page.wait_for_function("() => document.getElementById('progress')?.textContent === 'Video 2 of 4'")
             page.wait_for_function(
                 "() => { const t = document.querySelector('#video').textTracks[0];"
                 " return t && t.mode === 'showing' && t.cues && t.cues.length > 0; }"
@@ -82,7 +82,7 @@ def test_a_participant_in_chromium_watches_rates_and_is_stored(set_dir: Path, tm
             for _ in range(2):
                 other.click("#retry")
             other.click("#skip")
-            other.wait_for_function("() => document.getElementById('status')?.textContent === 'Video 2 of 4'")
+            other.wait_for_function("() => document.getElementById('progress')?.textContent === 'Video 2 of 4'")
         finally:
             browser.close()
     assert requests and all(u.startswith(server.url) for u in requests), [u for u in requests if server.url not in u]

@@ -125,11 +125,13 @@ function renderItem(st) {
     if (video.currentTime > watched + 0.3) { video.currentTime = watched; api("POST", P("/events"), { kind: "seek_blocked", position: st.position }); }
   });
   const play = el("button", { id: "play", onclick: () => { video.play(); play.disabled = true; } }, "Play the video");
-  const status = el("p", { class: "muted", id: "status" }, "Video " + (st.position + 1) + " of " + st.total);
+  const progress = el("p", { class: "muted", id: "progress" }, "Video " + (st.position + 1) + " of " + st.total);
+  const status = el("p", { id: "status" });
   const measures = el("div", { id: "measures", hidden: true });
   show(el("h1", {}, st.title));
-  show(status, true);
+  show(progress, true);
   show(video, true);
+  show(status, true);
   show(play, true);
   show(measures, true);
   video.addEventListener("error", () => {
