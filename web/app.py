@@ -24,6 +24,8 @@ from core.study.progress import participant_detail, progress
 from web.guards import Guards
 from web.models import ConsentRequest, DebriefRequest, Empty, EventReport, ItemAnswer, StartRequest
 
+# Endpoints answer with JSONResponse: FastAPI would otherwise validate and re-encode each answer,
+# a large share of a request's CPU (bench/study.py), for dicts that are plain JSON already.
 STATIC = Path(str(resources.files("web") / "static"))
 Token = Annotated[str, PathParam(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")]
 Position = Annotated[int, PathParam(ge=0, le=100000)]
@@ -66,25 +68,25 @@ def create_app(study: Study, researcher_token: str, max_body: int = 64 * 1024) -
         return FileResponse(STATIC / "index.html", media_type="text/html")
 
     @app.post("/api/sessions", status_code=201, summary="Start a session (or resume one by PROLIFIC_PID)")
-    def start(body: StartRequest) -> dict[str, Any]:
+    def start(body: StartRequest) -> JSONResponse:
         token, state = study.start(body.PROLIFIC_PID, body.STUDY_ID, body.SESSION_ID)
-        return {"token": token, "state": state}
+        return JSONResponse({"token": token, "state": state}, status_code=201)
 
     @app.get("/api/p/{token}/state", summary="The session's state: what to show now")
-    def state(token: Token) -> dict[str, Any]:
-        return study.state(token)
+    def state(token: Token) -> JSONResponse:
+        return JSONResponse(study.state(token))
 
     @app.post("/api/p/{token}/consent", summary="Agree (or not) to take part")
-    def consent(token: Token, body: ConsentRequest) -> dict[str, Any]:
-        return study.consent(token, body.agree)
+    def consent(token: Token, body: ConsentRequest) -> JSONResponse:
+        return JSONResponse(study.consent(token, body.agree))
 
     @app.post("/api/p/{token}/instructions", summary="The instructions were read")
-    def instructions(token: Token, body: Empty) -> dict[str, Any]:
-        return study.instructions_done(token)
+    def instructions(token: Token, body: Empty) -> JSONResponse:
+        return JSONResponse(study.instructions_done(token))
 
     @app.post("/api/p/{token}/items/{position}", summary="The measures of one item (stored before the reply)")
-    def submit(token: Token, position: Position, body: ItemAnswer) -> dict[str, Any]:
-        return study.submit_item(token, position, body.model_dump())
+    def submit(token: Token, position: Position, body: ItemAnswer) -> JSONResponse:
+        return JSONResponse(study.submit_item(token, position, body.model_dump()))
 
     @app.post("/api/p/{token}/events", status_code=204, summary="Log a client-side event (e.g. a video that failed)")
     def events(token: Token, body: EventReport) -> Response:
@@ -92,8 +94,8 @@ def create_app(study: Study, researcher_token: str, max_body: int = 64 * 1024) -
         return Response(status_code=204)
 
     @app.post("/api/p/{token}/debrief", summary="Finish: the completion code")
-    def debrief(token: Token, body: DebriefRequest) -> dict[str, Any]:
-        return study.debrief(token, body.comments)
+    def debrief(token: Token, body: DebriefRequest) -> JSONResponse:
+        return JSONResponse(study.debrief(token, body.comments))
 
     @app.get("/api/p/{token}/media/{position}/{kind}", summary="The current item's video or subtitles")
     def media(token: Token, position: Position, kind: str) -> FileResponse:
@@ -107,16 +109,16 @@ def create_app(study: Study, researcher_token: str, max_body: int = 64 * 1024) -
         return FileResponse(STATIC / "researcher.html", media_type="text/html")
 
     @app.get("/researcher/api/progress", dependencies=[Depends(researcher)], summary="Fill per list, statuses")
-    def researcher_progress() -> dict[str, Any]:
-        return progress(study)
+    def researcher_progress() -> JSONResponse:
+        return JSONResponse(progress(study))
 
     @app.get("/researcher/api/participants/{participant_id}", dependencies=[Depends(researcher)])
-    def researcher_participant(participant_id: Annotated[str, PathParam(max_length=64)]) -> dict[str, Any]:
+    def researcher_participant(participant_id: Annotated[str, PathParam(max_length=64)]) -> JSONResponse:
         """One participant: list, conditions in the order shown, and each served item's layout."""
         detail = participant_detail(study, participant_id)
         if detail is None:
             raise StudyError(404, "no such participant")
-        return detail
+        return JSONResponse(detail)
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     return Guards(app, max_body=max_body)
