@@ -15,8 +15,7 @@ from core.recording.errors import RecordingError
 from core.recording.reader import inspect, read_messages, read_metadata
 from core.stimuli.audit import audit_recording
 from core.stimuli.renarrate import decision_from_dict, renarrate
-
-from .conftest import record
+from tests.conftest import record
 
 # Topics whose messages re-narration must leave untouched, byte for byte.
 BEHAVIOUR = {"/ground_truth", "/odom", "/tf", "/cmd_vel", "/scan", "/map", "/plan"}

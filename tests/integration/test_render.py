@@ -17,10 +17,9 @@ from core.sim import renderer
 from core.sim.textures import draw, library, mean_color
 from core.stimuli.export import export
 from core.world import load_world
+from tests.conftest import record
 
-from .conftest import record
-
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SIZE = (320, 240)
 STEPS = [{"say": "Go to the sofa"}, {"wait": 2.0}, {"say": "What is your state?"}, {"wait": 2.5}]
 

@@ -13,7 +13,7 @@ from tui.widgets.bdi_tables import BDITables
 from tui.widgets.chat import ChatPane
 from tui.widgets.plan_view import PlanView
 
-SAMPLE = Path(__file__).resolve().parents[1] / "recordings" / "sample_paper_bookstore.mcap"
+SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample_paper_bookstore.mcap"
 
 
 async def test_replay_drives_the_same_panes(tmp_path):

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import sync_playwright
 
-from .study_build import reference
+from tests.study_build import reference
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("study")]
 CHROMIUM = "/usr/bin/chromium"

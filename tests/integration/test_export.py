@@ -17,8 +17,7 @@ from core.stimuli.audit import audit_recording
 from core.stimuli.export import export
 from core.stimuli.subtitles import CUE_MAX, cues, srt, vtt
 from core.stimuli.tasks import find_tasks
-
-from .conftest import record
+from tests.conftest import record
 
 FPS = 10
 SIZE = (320, 240)  # small videos keep the tests quick; the benchmark does 640x480

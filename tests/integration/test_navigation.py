@@ -11,8 +11,7 @@ from core.nav.drive import drive_to
 from core.nav.robot import Robot, RobotConfig
 from core.nav.status import GoalStatus
 from core.world import Box, Pose2D
-
-from .conftest import world
+from tests.conftest import world
 
 XY_TOL, YAW_TOL = 0.25, 0.25
 CASES = [(w, wp.id) for w in ("bookstore", "small_house") for wp in world(w).waypoints]

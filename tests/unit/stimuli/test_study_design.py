@@ -11,7 +11,7 @@ import pytest
 from core.stimuli.study.design import StudyError, load_study
 from tui.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 GOOD = """
 name = "t"
 frames = ["intentional", "mechanistic"]

@@ -15,7 +15,7 @@ from core.language.llm.server import ServerEngine
 from core.language.types import Frame
 from tests.conftest import world
 
-LANGUAGE = Path(__file__).resolve().parents[1] / "core" / "language"
+LANGUAGE = Path(__file__).resolve().parents[3] / "core" / "language"
 # Nothing listens on the discard port: a layer that called this server would get a failure back.
 NOWHERE = "http://127.0.0.1:9/v1"
 

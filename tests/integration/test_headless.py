@@ -10,7 +10,7 @@ from pathlib import Path
 
 import core
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 UI_MODULES = ("textual", "rich", "tui")
 
 

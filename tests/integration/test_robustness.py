@@ -24,10 +24,9 @@ from core.recording.replay import Replay
 from core.session.builder import build_core
 from core.session.scenario import ScenarioError, parse_scenario
 from core.sim.simulator import MAX_ANGULAR, MAX_LINEAR
+from tests.conftest import world
 
-from .conftest import world
-
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FUZZ_EXAMPLES = int(os.environ.get("MENTALIST_FUZZ_EXAMPLES", "400"))
 
 INJECTIONS = [

@@ -6,8 +6,7 @@ import pytest
 
 from core.nav.costmap import INSCRIBED, Costmap
 from core.world import WorldError, load_world, world_names
-
-from .conftest import world
+from tests.conftest import world
 
 REQUIRED = {
     "bookstore": {

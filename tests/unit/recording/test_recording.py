@@ -28,7 +28,7 @@ from core.recording.messages import MSGDEFS
 from core.recording.reader import inspect, read_messages, read_metadata
 from core.recording.writer import Recorder
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[3]
 META = {"world": "bookstore", "seed": "7", "frame": "intentional"}
 COV = [0.01, 0.002, 0.0, 0.002, 0.02, 0.001, 0.0, 0.001, 0.03]
 

@@ -10,8 +10,7 @@ import numpy as np
 
 from core.nav.robot import Robot, RobotConfig
 from core.sim.simulator import MAX_ANGULAR, MAX_LINEAR, SCAN_MAX, SCAN_MIN, OdomNoise, Simulator
-
-from .conftest import world
+from tests.conftest import world
 
 
 def test_twist_is_clamped_and_tracked():
