@@ -161,6 +161,9 @@ def _register_optional() -> None:
     from bench.export import bench_export
 
     BENCHMARKS["export"] = bench_export
+    from bench.grounding import bench_grounding
+
+    BENCHMARKS["grounding"] = bench_grounding
     try:
         from bench.language import bench_language
     except ImportError:

@@ -1,0 +1,174 @@
+"""Grounding of indirect requests (issue #15): the default set-up against the rules alone.
+
+``mentalist bench --only grounding`` scores, on the tuning set and the held-out set of
+indirect requests (``tests/data/indirect_*.toml``: phrasings that name no place and need
+common knowledge), the share grounded right, the wrong places chosen (a move to another
+place: the costly error) and the clarifying questions asked; and, as regressions, the shared
+``commands.toml`` and the language benchmark's own held-out phrasings. The default set-up is
+``make_backend("auto")`` (the embedded model when it is installed, else the rules).
+
+``python -m bench.grounding [--misses]`` prints the same figures and, with ``--misses``,
+every case it got wrong.
+"""
+
+from __future__ import annotations
+
+import random
+import sys
+import time
+import tomllib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bench.run import Figure, figure
+from core.language.types import Decision
+from core.world import World, load_world
+
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
+SETS = {"tuning": DATA / "indirect_tuning.toml", "held-out": DATA / "indirect_heldout.toml"}
+
+
+@dataclass(frozen=True)
+class Case:
+    """One request and what the robot must do about it."""
+
+    world: str
+    say: str
+    expect: str  # a waypoint id, "none", "stop" or "ask"
+    options: tuple[str, ...] = ()  # for "ask": the places the question must offer
+
+
+def load_cases(path: Path) -> list[Case]:
+    """The cases of one TOML file (``[[case]]`` tables with world, say, expect, options)."""
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    return [Case(c["world"], c["say"], c["expect"], tuple(c.get("options", ()))) for c in data["case"]]
+
+
+def outcome(decision: Decision) -> str:
+    """A decision as the case files write it: a waypoint id, "stop", "ask" or "none"."""
+    if decision.action == "move" and decision.target:
+        return decision.target
+    if decision.action == "stop":
+        return "stop"
+    return "ask" if decision.query == "clarify" else "none"
+
+
+@dataclass
+class Score:
+    """How an interpreter did on a set of cases."""
+
+    right: int = 0
+    total: int = 0
+    wrong_place: int = 0  # moved, to another place than expected
+    asked: int = 0  # clarifying questions asked
+    seconds: float = 0.0
+    misses: list[str] = field(default_factory=list)
+
+    @property
+    def accuracy(self) -> float:
+        return self.right / self.total if self.total else 0.0
+
+
+def score(interpreter: Any, cases: Iterable[Case]) -> Score:
+    """Score ``interpreter`` (anything with ``interpret(text, world, snapshot, rng)``) on ``cases``.
+
+    An "ask" case is right when the robot asks and its question offers exactly ``options``.
+    Each case is a fresh exchange: a dialogue-keeping interpreter is reset before each.
+    """
+    worlds: dict[str, World] = {}
+    s = Score()
+    t0 = time.perf_counter()
+    for case in cases:
+        w = worlds.setdefault(case.world, load_world(case.world))
+        if hasattr(interpreter, "reset"):
+            interpreter.reset()
+        d = interpreter.interpret(case.say, w, None, random.Random(0))
+        got = outcome(d)
+        ok = got == case.expect
+        if ok and got == "ask":
+            ok = set(getattr(d, "options", ())) == set(case.options)
+        s.total += 1
+        s.right += ok
+        s.asked += got == "ask"
+        if d.action == "move" and got != case.expect:
+            s.wrong_place += 1
+        if not ok:
+            offered = f" {list(getattr(d, 'options', ()))}" if got == "ask" else ""
+            s.misses.append(f"{case.world}: {case.say!r} -> {got}{offered} (expected {case.expect}) [{d.reason}]")
+    s.seconds = time.perf_counter() - t0
+    return s
+
+
+def regression_cases() -> dict[str, list[Case]]:
+    """The direct commands of ``commands.toml`` and the language benchmark's held-out phrasings."""
+    from bench.language import HELD_OUT, load_commands
+
+    return {
+        "commands.toml": [Case(*c) for c in load_commands()],
+        "language held-out": [Case(*c) for c in HELD_OUT],
+    }
+
+
+def default_interpreter() -> tuple[Any, Any]:
+    """The interpreter of ``make_backend("auto")`` waiting for cold prompts (a measurement,
+    not a session, so that no answer is the rules' only because a prompt was still being
+    evaluated), and the backend to close."""
+    from core.language.backends import make_backend
+
+    backend = make_backend("auto", decision_timeout=60.0)
+    inner = backend.interpreter
+    while inner is not None:  # the wait flag lives on the model layer, wherever it is wrapped
+        if hasattr(inner, "wait_cold"):
+            inner.wait_cold = True
+        inner = getattr(inner, "inner", None)
+    return backend.interpreter, backend
+
+
+def bench_grounding(quick: bool = False, misses: bool = False) -> list[Figure]:
+    """Figures of the rules alone and the default set-up on every set (see the module doc)."""
+    from core.language.rules.interpreter import RulesInterpreter
+
+    g = "grounding"
+    figs: list[Figure] = []
+    default, backend = default_interpreter()
+    try:
+        sets = {name: load_cases(path) for name, path in SETS.items()}
+        sets.update(regression_cases())
+        for name, cases in sets.items():
+            if not cases:
+                continue
+            if quick and name == "language held-out":
+                continue
+            for label, interp in (("rules", RulesInterpreter()), (f"default ({backend.name})", default)):
+                s = score(interp, cases)
+                target = ""
+                if name == "held-out" and label != "rules":
+                    target = ">= 0.9"
+                if name == "commands.toml" and label != "rules":
+                    target = ">= 1.0"
+                figs.append(figure(g, f"{name}: {label}, right", s.accuracy, f"of {s.total}", target))
+                wrong_target = "<= 0.025" if name == "held-out" and label != "rules" else ""
+                figs.append(figure(g, f"{name}: {label}, wrong place", s.wrong_place / s.total, "ratio", wrong_target))
+                if name in SETS:
+                    figs.append(figure(g, f"{name}: {label}, asked", s.asked, "cases"))
+                    figs.append(figure(g, f"{name}: {label}, per request", s.seconds / s.total, "s"))
+                if misses:
+                    for m in s.misses:
+                        print(f"  {name} / {label}: {m}")
+    finally:
+        backend.close()
+    return figs
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m bench.grounding [--misses] [--quick]``."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    for f in bench_grounding(quick="--quick" in args, misses="--misses" in args):
+        print(f.row())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
