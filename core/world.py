@@ -70,6 +70,9 @@ class Waypoint:
     aliases: tuple[str, ...]
     description: str
     pose: Pose2D
+    # What is found or done here, as short phrases ("pay for books", "watch the football"):
+    # common knowledge the semantic layer grounds indirect requests in.
+    knowledge: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -240,6 +243,9 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
         aliases = f.get("aliases", list, [])
         if not all(isinstance(a, str) for a in aliases):
             f.fail("aliases", "expected a list of strings")
+        knowledge = f.get("knowledge", list, [])
+        if not all(isinstance(k, str) and k.strip() for k in knowledge):
+            f.fail("knowledge", "expected a list of non-empty strings (what is found or done here)")
         pose = _pose(f, "pose")
         pose = Pose2D(pose.x, pose.y, math.radians(pose.yaw))
         _check_inside(f, "pose", pose, x_min, x_max, y_min, y_max)
@@ -250,7 +256,8 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
                     f"({pose.x:.2f}, {pose.y:.2f}) is inside or touching {box.name!r}; "
                     "move the waypoint into free floor",
                 )
-        waypoints.append(Waypoint(wp_id, f.get("name", str), tuple(aliases), f.get("description", str, ""), pose))
+        description = f.get("description", str, "")
+        waypoints.append(Waypoint(wp_id, f.get("name", str), tuple(aliases), description, pose, tuple(knowledge)))
     _check_inside(spawn_f, "", spawn, x_min, x_max, y_min, y_max)
     for box in boxes:
         if box.contains(spawn.x, spawn.y, margin=0.2):
