@@ -61,6 +61,7 @@ QUERIES = (
     "places",  # "Where can you go?"
     "greeting",  # "Hello"
     "unknown_place",  # a place the robot does not know: no motion
+    "clarify",  # two places fit about equally well: the robot asks which one (Decision.options), no motion
     "invalid",  # empty, garbage, binary, too long, injection attempts: no motion
     "other",  # anything else: a polite reply, no motion
 )
@@ -75,6 +76,8 @@ class Decision:
     query: str | None = None  # one of QUERIES when action == "chat"
     random_choice: bool = False  # the target was picked at random on request
     mentioned: str = ""  # the place the user named when it is unknown (for the reply)
+    options: tuple[str, ...] = ()  # a "clarify" chat: the waypoint ids it asks between, in the order said
+    option_names: tuple[str, ...] = ()  # their display names, for the reply
     reason: str = ""  # why the interpreter decided so (for logs, never shown as robot speech)
 
     def to_dict(self) -> dict[str, Any]:

@@ -49,6 +49,9 @@ CANCELED = "canceled"  # the reason recorded for a narration a new command super
 DECIDE, NARRATE = "decide", "narrate"  # engine job tags: one engine may serve both layers
 # Chat queries the rules answer outright; "other" and "unknown_place" mean they found no place.
 RULES_SURE_QUERIES = frozenset(QUERIES) - {"other", "unknown_place"}
+# Queries a model never answers with: refusing input is the rules' call, and asking which of two
+# places is the semantic layer's (core.language.semantic.dialogue), which knows the two.
+MODEL_NEVER = frozenset({"invalid", "clarify"})
 
 
 class Engine(Protocol):
@@ -230,7 +233,7 @@ def decision_gbnf(world: World) -> str:
             f'chat ::= "chat\\", " {t} "none\\", " {q} query "\\"}}"',
             f'stop ::= "stop\\", " {t} "none\\", " {q} "none\\"}}"',
             f"place ::= {_gbnf_alt(world.waypoint_ids)}",
-            f"query ::= {_gbnf_alt([q for q in QUERIES if q != 'invalid'])}",
+            f"query ::= {_gbnf_alt([q for q in QUERIES if q not in MODEL_NEVER])}",
         ]
     )
 
@@ -245,7 +248,7 @@ def decision_options(world: World) -> list[str]:
         return json.dumps({"action": action, "target": target, "query": query})
 
     out = [js("move", wp, NONE) for wp in world.waypoint_ids]
-    out += [js("chat", NONE, q) for q in QUERIES if q != "invalid"]
+    out += [js("chat", NONE, q) for q in QUERIES if q not in MODEL_NEVER]
     out.append(js("stop", NONE, NONE))
     return out
 
@@ -267,7 +270,7 @@ def parse_decision(text: str, world: World) -> tuple[Decision | None, str]:
         return Decision("move", target=target), ""
     if action == "stop":
         return Decision("stop"), ""
-    if query not in QUERIES or query == "invalid":
+    if query not in QUERIES or query in MODEL_NEVER:
         query = "other"
     return Decision("chat", query=query), ""
 

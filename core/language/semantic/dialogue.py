@@ -1,0 +1,231 @@
+"""The command layer with meaning and memory: rules, the semantic ranking, a short dialogue.
+
+:class:`GroundedInterpreter` wraps a session's command layer (the rules, or a model layer
+that itself falls back on the rules). For each utterance:
+
+1. The rules decide first and keep what they are sure of: refused input (garbage and
+   injections never reach anything else), a stop, a recognised question, a random pick, a
+   place named outright ("go to the wellness shelf").
+2. Short follow-ups are resolved against the dialogue: an answer to "which one?" ("the one
+   in the bedroom", "the first"), "no, the other one", "go back to where we were", and
+   "take me there" after a question about a place.
+3. Anything else, an indirect request ("I want to work out") or a need the rules grounded
+   only through a shared word, is decided by the semantic ranking
+   (:class:`~core.language.semantic.grounder.SemanticGrounder`) with the rules' choice as
+   extra evidence: the best place if it clears a floor, a question naming both when the
+   runner-up is about as likely, otherwise no move (the model layer, when there is one, is
+   asked what remains).
+
+The frame is never an input: the same words, world and dialogue give the same decision in
+every frame.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field, replace
+from functools import cache
+from typing import Any
+
+from core.language.rules.interpreter import RulesInterpreter, load_prompt, stem, words
+from core.language.semantic.grounder import SemanticGrounder, content_words
+from core.language.types import Decision, Snapshot
+from core.world import World
+
+# Tuned on tests/data/indirect_tuning.toml only (bench/grounding.py prints both sets).
+FLOOR = 0.36  # the best place's score needed to move on meaning alone
+FLOOR_NAMED = 0.55  # ... when the user named a place the world lacks ("go to the garage")
+ASK_RATIO = 0.85  # runner-up at least this share of the best: ask which one
+ASK_FLOOR = 0.30  # ... and itself at least this likely
+RULES_BONUS = 0.0  # added to the rules' own implicit choice: measured, any bonus cost more than it gained
+RESOLVE_MARGIN = 0.02  # an answer to "which one?" must favour one option by this much
+# Rules decisions that stand as they are: their reasons say the user named the place.
+_NAMED = ("named destination", "bare place name")
+_SURE_QUERIES = frozenset(
+    {"state", "position", "goal", "reason", "confidence", "identity", "capability", "places", "greeting"}
+)
+
+
+@cache
+def _followups() -> dict[str, tuple[tuple[str, ...], ...]]:
+    data = load_prompt("semantic.toml")["followups"]
+    out = {}
+    for name, phrases in data.items():
+        seqs = {tuple(stem(w) for w in words(p)) for p in phrases}
+        out[name] = tuple(sorted((s for s in seqs if s), key=len, reverse=True))
+    return out
+
+
+def _matches(text: str, kind: str) -> tuple[str, ...] | None:
+    """The cue of ``kind`` the utterance consists of (fillers aside), or None."""
+    stems = [stem(w) for w in words(text)]
+    for cue in _followups()[kind]:
+        n = len(cue)
+        for i in range(len(stems) - n + 1):
+            if tuple(stems[i : i + n]) == cue:
+                rest = [w for j, w in enumerate(words(text)) if not i <= j < i + n]
+                if not content_words(" ".join(rest)):
+                    return cue
+    return None
+
+
+@dataclass
+class _Memory:
+    """What the dialogue remembers between two utterances."""
+
+    asked: tuple[str, ...] = ()  # the options of the question just asked
+    alternative: str = ""  # the other place, had the last move been wrong
+    asked_about: str = ""  # the place the last question was about ("where is the till?")
+    visited: list[str] = field(default_factory=list)  # the places moved to, in order
+
+
+class GroundedInterpreter:
+    """Words -> :class:`Decision`, by the rules, the semantic ranking and the dialogue (module doc).
+
+    ``inner`` is the command layer asked what neither the rules nor the ranking settles (a
+    model layer); None: the rules' decision stands. Never raises, never sees the frame.
+    """
+
+    def __init__(self, inner: Any = None, grounder: SemanticGrounder | None = None) -> None:
+        self.inner = inner
+        self.rules = getattr(inner, "rules", None) or RulesInterpreter()
+        self.grounder = grounder or SemanticGrounder()
+        self.memory = _Memory()
+        self.last_ranking: list[tuple[str, float]] = []  # for logs and benchmarks
+
+    def __getattr__(self, name: str) -> Any:
+        # warm, cancel, messages, wait_cold...: the wrapped layer's (only called when not found here).
+        inner = self.__dict__.get("inner")
+        if inner is None:
+            raise AttributeError(name)
+        return getattr(inner, name)
+
+    def reset(self) -> None:
+        """Forget the dialogue (a new session, or a new case in a benchmark)."""
+        self.memory = _Memory()
+
+    def warm(self, world: World) -> None:
+        """Embed the world's waypoint phrases, and let the wrapped layer warm up."""
+        self.grounder.prepare(world)
+        if self.inner is not None and hasattr(self.inner, "warm"):
+            self.inner.warm(world)
+
+    def interpret(
+        self, text: str, world: World, snapshot: Snapshot | None = None, rng: random.Random | None = None
+    ) -> Decision:
+        """Decide what to do about one utterance (see the module doc)."""
+        try:
+            decision = self._decide(text, world, snapshot, rng)
+        except Exception as exc:  # the semantic layer failing must not cost the user an answer
+            decision = self.rules.interpret(text, world, snapshot, rng)
+            decision = replace(decision, reason=f"rules (semantic layer failed: {exc!r}): {decision.reason}")
+        self._remember(decision)
+        return decision
+
+    # ---------------------------------------------------------------- the decision
+
+    def _decide(self, text: str, world: World, snapshot: Snapshot | None, rng: random.Random | None) -> Decision:
+        rules = self.rules.interpret(text, world, snapshot, rng)
+        memory, self.last_ranking = self.memory, []
+        if rules.query == "invalid" or rules.action == "stop":
+            return rules
+        if memory.asked:
+            answer = self._answer(text, world, rules)
+            if answer is not None:
+                return answer
+        followup = self._followup(text, world, rules, snapshot)
+        if followup is not None:
+            return followup
+        if rules.action == "move" and (rules.random_choice or rules.reason.startswith(_NAMED)):
+            return rules
+        if rules.action == "chat" and rules.query in _SURE_QUERIES:
+            return rules
+        return self._by_meaning(text, world, snapshot, rng, rules)
+
+    def _by_meaning(
+        self, text: str, world: World, snapshot: Snapshot | None, rng: random.Random | None, rules: Decision
+    ) -> Decision:
+        ranking = self.grounder.rank(text, world)
+        if rules.action == "move":
+            ranking = [(wp, s + (RULES_BONUS if wp == rules.target else 0.0)) for wp, s in ranking]
+            ranking.sort(key=lambda r: -r[1])
+        self.last_ranking = ranking
+        (best, s1), (second, s2) = ranking[0], ranking[1] if len(ranking) > 1 else ("", 0.0)
+        named = rules.query == "unknown_place" and rules.reason.startswith("no waypoint matches")
+        floor = FLOOR_NAMED if named else FLOOR
+        if s1 >= floor:
+            if second and s2 >= ASK_FLOOR and s2 >= ASK_RATIO * s1:
+                names = tuple(world.waypoint(w).name for w in (best, second))
+                return Decision(
+                    "chat",
+                    query="clarify",
+                    options=(best, second),
+                    option_names=names,
+                    reason=f"two places fit about equally: {best} {s1:.2f}, {second} {s2:.2f}",
+                )
+            return Decision("move", target=best, reason=f"meaning: {best} {s1:.2f} (next {second} {s2:.2f})")
+        if rules.action == "move":
+            # The rules matched a word the place's text shares, and the meaning does not back it.
+            return Decision("chat", query="other", reason=f"unsure: rules {rules.target}, meaning {best} {s1:.2f}")
+        if self.inner is not None:
+            return self.inner.interpret(text, world, snapshot, rng)
+        return rules
+
+    # ---------------------------------------------------------------- the dialogue
+
+    def _answer(self, text: str, world: World, rules: Decision) -> Decision | None:
+        """The reply to "which one?": a position, a named option, or words that favour one."""
+        a, b = self.memory.asked
+        if _matches(text, "first"):
+            return self._move_to(a, b, "the first option")
+        if _matches(text, "second"):
+            return self._move_to(b, a, "the second option")
+        if rules.action == "move" and rules.target in (a, b):
+            return self._move_to(rules.target, b if rules.target == a else a, "named option")
+        if rules.action == "move" and rules.reason.startswith(_NAMED):
+            return None  # another place, named outright: a new request
+        ranking = self.grounder.rank(text, world, among=(a, b))
+        (top, s1), (_, s2) = ranking[0], ranking[1]
+        if s1 > 0 and s1 - s2 >= RESOLVE_MARGIN:
+            return self._move_to(top, b if top == a else a, f"answer favours {top} ({s1:.2f} vs {s2:.2f})")
+        return None
+
+    def _followup(self, text: str, world: World, rules: Decision, snapshot: Snapshot | None) -> Decision | None:
+        if rules.action == "move" and rules.reason.startswith(_NAMED):
+            return None
+        memory = self.memory
+        if memory.alternative and _matches(text, "other"):
+            here = memory.visited[-1] if memory.visited else ""
+            return self._move_to(memory.alternative, here, "the other one")
+        if _matches(text, "back"):
+            current = snapshot.target.id if snapshot is not None and snapshot.target is not None else ""
+            previous = [w for w in memory.visited if w != (current or (memory.visited or [""])[-1])]
+            if previous:
+                return self._move_to(previous[-1], "", "back to where we were")
+            return Decision("chat", query="other", reason="back: no earlier place in this dialogue")
+        if memory.asked_about and rules.action == "chat" and _matches(text, "there"):
+            return self._move_to(memory.asked_about, "", "there: the place just asked about")
+        return None
+
+    def _move_to(self, target: str, alternative: str, why: str) -> Decision:
+        return Decision("move", target=target, reason=f"dialogue: {why}", options=(target, alternative))
+
+    def _remember(self, d: Decision) -> None:
+        m = self.memory
+        m.asked = d.options if d.query == "clarify" else ()
+        m.asked_about = ""
+        if d.action == "move" and d.target:
+            if d.options and len(d.options) > 1 and d.options[1]:
+                m.alternative = d.options[1]
+            elif len(self.last_ranking) > 1:
+                m.alternative = self.last_ranking[1][0] if self.last_ranking[0][0] == d.target else ""
+            else:
+                m.alternative = ""
+            if not m.visited or m.visited[-1] != d.target:
+                m.visited.append(d.target)
+            del m.visited[:-8]
+        elif d.action == "chat" and d.query == "places" and d.reason.startswith("question about "):
+            m.asked_about = d.reason.removeprefix("question about ").split()[0]
+        elif d.action == "chat" and d.query == "clarify":
+            m.alternative = ""
+
