@@ -76,7 +76,9 @@ class Decision:
     query: str | None = None  # one of QUERIES when action == "chat"
     random_choice: bool = False  # the target was picked at random on request
     mentioned: str = ""  # the place the user named when it is unknown (for the reply)
-    options: tuple[str, ...] = ()  # a "clarify" chat: the waypoint ids it asks between, in the order said
+    # A "clarify" chat: the waypoint ids it asks between, in the order said; a move the dialogue
+    # chose: (target, the other place had it been wrong).
+    options: tuple[str, ...] = ()
     option_names: tuple[str, ...] = ()  # their display names, for the reply
     reason: str = ""  # why the interpreter decided so (for logs, never shown as robot speech)
 

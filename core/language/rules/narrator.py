@@ -118,6 +118,8 @@ def snapshot_fields(
         f["example"] = f["target_name"]
     if decision is not None and decision.mentioned and _sanitise(decision.mentioned):
         f["mentioned"] = _sanitise(decision.mentioned)
+    if decision is not None and len(decision.option_names) >= 2:  # a clarifying question's two places
+        f["option_a"], f["option_b"] = (_sanitise(n) for n in decision.option_names[:2])
     return {k: v for k, v in f.items() if v != "n/a"}
 
 
@@ -125,6 +127,7 @@ _CASES: dict[str, Callable[[Snapshot, Decision | None, Mapping[str, str]], bool]
     "active": lambda s, d, f: _is_active(s),
     "idle": lambda s, d, f: not _is_active(s),
     "named": lambda s, d, f: "mentioned" in f,
+    "options": lambda s, d, f: "option_a" in f,
     "places": lambda s, d, f: "places" in f,
     "target": lambda s, d, f: "target_name" in f,
     "any": lambda s, d, f: True,

@@ -93,6 +93,16 @@ class GroundedInterpreter:
         self.memory = _Memory()
         self.last_ranking: list[tuple[str, float]] = []  # for logs and benchmarks
 
+    _OWN = frozenset({"inner", "rules", "grounder", "memory", "last_ranking"})
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        # Settings of the wrapped layer (wait_cold, timeout) go to it, as if it were not wrapped.
+        inner = self.__dict__.get("inner")
+        if name not in self._OWN and inner is not None and hasattr(inner, name):
+            setattr(inner, name, value)
+        else:
+            object.__setattr__(self, name, value)
+
     def __getattr__(self, name: str) -> Any:
         # warm, cancel, messages, wait_cold...: the wrapped layer's (only called when not found here).
         inner = self.__dict__.get("inner")
