@@ -28,6 +28,7 @@ from core.language.llm.engine import (
     llama_cpp_available,
 )
 from core.language.llm.layers import (
+    MODEL_NEVER,
     LLMInterpreter,
     LLMNarrator,
     command_prompt,
@@ -68,7 +69,7 @@ def test_schema_options_and_grammar_agree():
     schema = decision_schema(w)
     props = schema["properties"]
     options = decision_options(w)
-    assert len(options) == len(w.waypoints) + len(QUERIES) - 1 + 1
+    assert len(options) == len(w.waypoints) + len(QUERIES) - len(MODEL_NEVER) + 1
     gbnf = decision_gbnf(w)
     for text in options:
         d, why = parse_decision(text, w)

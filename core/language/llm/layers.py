@@ -205,7 +205,7 @@ def decision_schema(world: World) -> dict[str, Any]:
         "properties": {
             "action": {"type": "string", "enum": ["move", "chat", "stop"]},
             "target": {"type": "string", "enum": [*world.waypoint_ids, NONE]},
-            "query": {"type": "string", "enum": [*QUERIES, NONE]},
+            "query": {"type": "string", "enum": [*(q for q in QUERIES if q != "clarify"), NONE]},
         },
         "required": ["action", "target", "query"],
         "additionalProperties": False,
