@@ -129,7 +129,7 @@ class GroundedInterpreter:
         except Exception as exc:  # the semantic layer failing must not cost the user an answer
             decision = self.rules.interpret(text, world, snapshot, rng)
             decision = replace(decision, reason=f"rules (semantic layer failed: {exc!r}): {decision.reason}")
-        self._remember(decision)
+        self._remember(decision, text, world)
         return decision
 
     # ---------------------------------------------------------------- the decision
@@ -192,13 +192,26 @@ class GroundedInterpreter:
             return self._move_to(b, a, "the second option")
         if rules.action == "move" and rules.target in (a, b):
             return self._move_to(rules.target, b if rules.target == a else a, "named option")
-        if rules.action == "move" and rules.reason.startswith(_NAMED):
-            return None  # another place, named outright: a new request
+        if rules.action == "move" and rules.reason.startswith("named destination"):
+            return None  # "go to the fridge": another place, asked for outright: a new request
+        # "the one in the bedroom", "the living room one": which option do the words favour?
         ranking = self.grounder.rank(text, world, among=(a, b))
         (top, s1), (_, s2) = ranking[0], ranking[1]
         if s1 > 0 and s1 - s2 >= RESOLVE_MARGIN:
             return self._move_to(top, b if top == a else a, f"answer favours {top} ({s1:.2f} vs {s2:.2f})")
         return None
+
+    def _named_in(self, text: str, world: World) -> str:
+        """The waypoint whose name, id or alias the words contain (the longest such), or ""."""
+        stems = [stem(w) for w in words(text)]
+        best, length = "", 0
+        for wp in world.waypoints:
+            for phrase in (wp.name, wp.id.replace("_", " "), *wp.aliases):
+                cue = [stem(w) for w in words(phrase)]
+                n = len(cue)
+                if n > length and any(stems[i : i + n] == cue for i in range(len(stems) - n + 1)):
+                    best, length = wp.id, n
+        return best
 
     def _followup(self, text: str, world: World, rules: Decision, snapshot: Snapshot | None) -> Decision | None:
         if rules.action == "move" and rules.reason.startswith(_NAMED):
@@ -220,22 +233,23 @@ class GroundedInterpreter:
     def _move_to(self, target: str, alternative: str, why: str) -> Decision:
         return Decision("move", target=target, reason=f"dialogue: {why}", options=(target, alternative))
 
-    def _remember(self, d: Decision) -> None:
+    def _remember(self, d: Decision, text: str, world: World) -> None:
         m = self.memory
         m.asked = d.options if d.query == "clarify" else ()
         m.asked_about = ""
         if d.action == "move" and d.target:
             if d.options and len(d.options) > 1 and d.options[1]:
                 m.alternative = d.options[1]
-            elif len(self.last_ranking) > 1:
-                m.alternative = self.last_ranking[1][0] if self.last_ranking[0][0] == d.target else ""
+            elif len(self.last_ranking) > 1 and self.last_ranking[0][0] == d.target:
+                # The runner-up, if it was a real contender: "no, the other one" goes there.
+                second, s2 = self.last_ranking[1]
+                m.alternative = second if s2 >= ASK_FLOOR else ""
             else:
                 m.alternative = ""
             if not m.visited or m.visited[-1] != d.target:
                 m.visited.append(d.target)
             del m.visited[:-8]
-        elif d.action == "chat" and d.query == "places" and d.reason.startswith("question about "):
-            m.asked_about = d.reason.removeprefix("question about ").split()[0]
+        elif d.action == "chat" and d.query in ("places", "other") and d.reason.startswith("question"):
+            m.asked_about = self._named_in(text, world)  # "where is the till?": "take me there" next
         elif d.action == "chat" and d.query == "clarify":
             m.alternative = ""
-
