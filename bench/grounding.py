@@ -27,7 +27,11 @@ from core.language.types import Decision
 from core.world import World, load_world
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
-SETS = {"tuning": DATA / "indirect_tuning.toml", "held-out": DATA / "indirect_heldout.toml"}
+SETS = {
+    "tuning": DATA / "indirect_tuning.toml",
+    "held-out": DATA / "indirect_heldout.toml",  # seen once after the first semantic version
+    "held-out 2": DATA / "indirect_heldout2.toml",  # blind to everything after that
+}
 
 
 @dataclass(frozen=True)
@@ -144,12 +148,12 @@ def bench_grounding(quick: bool = False, misses: bool = False) -> list[Figure]:
             for label, interp in (("rules", RulesInterpreter()), (f"default ({backend.name})", default)):
                 s = score(interp, cases)
                 target = ""
-                if name == "held-out" and label != "rules":
+                if name.startswith("held-out") and label != "rules":
                     target = ">= 0.9"
                 if name == "commands.toml" and label != "rules":
                     target = ">= 1.0"
                 figs.append(figure(g, f"{name}: {label}, right", s.accuracy, f"of {s.total}", target))
-                wrong_target = "<= 0.025" if name == "held-out" and label != "rules" else ""
+                wrong_target = "<= 0.025" if name.startswith("held-out") and label != "rules" else ""
                 figs.append(figure(g, f"{name}: {label}, wrong place", s.wrong_place / s.total, "ratio", wrong_target))
                 if name in SETS:
                     figs.append(figure(g, f"{name}: {label}, asked", s.asked, "cases"))
