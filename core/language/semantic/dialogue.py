@@ -33,9 +33,9 @@ from core.language.types import Decision, Snapshot
 from core.world import World
 
 # Tuned on tests/data/indirect_tuning.toml only (bench/grounding.py prints both sets).
-FLOOR = 0.36  # the best place's score needed to move on meaning alone
-FLOOR_NAMED = 0.55  # ... when the user named a place the world lacks ("go to the garage")
-ASK_RATIO = 0.85  # runner-up at least this share of the best: ask which one
+FLOOR = 0.40  # the best place's score needed to move on meaning alone
+FLOOR_NAMED = 0.80  # ... when the user named a place the world lacks ("go to the garage")
+ASK_RATIO = 0.82  # runner-up at least this share of the best: ask which one
 ASK_FLOOR = 0.30  # ... and itself at least this likely
 RULES_BONUS = 0.0  # added to the rules' own implicit choice: measured, any bonus cost more than it gained
 RESOLVE_MARGIN = 0.02  # an answer to "which one?" must favour one option by this much
