@@ -238,6 +238,8 @@ class GroundedInterpreter:
         m.asked = d.options if d.query == "clarify" else ()
         m.asked_about = ""
         if d.action == "move" and d.target:
+            if not self.last_ranking and not d.options and not d.random_choice:
+                self.last_ranking = self.grounder.rank(text, world)  # "go to the TV": which is the other?
             if d.options and len(d.options) > 1 and d.options[1]:
                 m.alternative = d.options[1]
             elif len(self.last_ranking) > 1 and self.last_ranking[0][0] == d.target:
