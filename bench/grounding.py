@@ -122,11 +122,7 @@ def default_interpreter() -> tuple[Any, Any]:
     from core.language.backends import make_backend
 
     backend = make_backend("auto", decision_timeout=60.0)
-    inner = backend.interpreter
-    while inner is not None:  # the wait flag lives on the model layer, wherever it is wrapped
-        if hasattr(inner, "wait_cold"):
-            inner.wait_cold = True
-        inner = getattr(inner, "inner", None)
+    backend.interpreter.wait_cold = True
     return backend.interpreter, backend
 
 

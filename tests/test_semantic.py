@@ -73,8 +73,7 @@ def test_the_issues_examples_are_grounded(gi):
 
 def test_direct_commands_stay_all_right():
     cases = regression_cases()["commands.toml"]
-    if not cases:
-        pytest.skip("the shared eval file is not here")
+    assert len(cases) >= 30, "../shared/eval/commands.toml (or $MENTALIST_EVAL_COMMANDS) is missing"
     s = score(GroundedInterpreter(), cases)
     assert s.right == s.total, s.misses
 
@@ -226,3 +225,16 @@ def test_a_session_asks_then_goes_where_the_answer_says():
         assert (d.action, d.target) == ("move", "bedroom_tv")
     finally:
         core.close()
+
+
+def test_the_wrapper_is_an_interpreter_and_passes_settings_through():
+    from core.language.interfaces import Interpreter
+
+    bare = GroundedInterpreter()
+    assert isinstance(bare, Interpreter) and bare.wait_cold is False
+    bare.wait_cold = True  # nothing to set without a model layer
+    inner = RulesInterpreter()
+    inner.wait_cold = False  # type: ignore[attr-defined]
+    wrapped = GroundedInterpreter(inner)
+    wrapped.wait_cold = True
+    assert inner.wait_cold is True and wrapped.wait_cold is True  # type: ignore[attr-defined]

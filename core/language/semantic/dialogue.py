@@ -25,9 +25,10 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass, field, replace
 from functools import cache
-from typing import Any
 
-from core.language.rules.interpreter import RulesInterpreter, load_prompt, stem, words
+from core.language.interfaces import Interpreter
+from core.language.rules.interpreter import RulesInterpreter
+from core.language.rules.text import load_prompt, stem, words
 from core.language.semantic.grounder import SemanticGrounder, content_words
 from core.language.types import Decision, Snapshot
 from core.world import World
@@ -83,32 +84,32 @@ class GroundedInterpreter:
     """Words -> :class:`Decision`, by the rules, the semantic ranking and the dialogue (module doc).
 
     ``inner`` is the command layer asked what neither the rules nor the ranking settles (a
-    model layer); None: the rules' decision stands. Never raises, never sees the frame.
+    model layer); None: the rules' decision stands. Its settings (``wait_cold``, a timeout)
+    are set on it, the wrapper forwards only what the Interpreter protocol has. Never raises,
+    never sees the frame.
     """
 
-    def __init__(self, inner: Any = None, grounder: SemanticGrounder | None = None) -> None:
+    def __init__(self, inner: Interpreter | None = None, grounder: SemanticGrounder | None = None) -> None:
         self.inner = inner
-        self.rules = getattr(inner, "rules", None) or RulesInterpreter()
+        self.rules = RulesInterpreter()  # stateless and cheap: the same rules the model layer runs
         self.grounder = grounder or SemanticGrounder()
         self.memory = _Memory()
         self.last_ranking: list[tuple[str, float]] = []  # for logs and benchmarks
 
-    _OWN = frozenset({"inner", "rules", "grounder", "memory", "last_ranking"})
+    @property
+    def wait_cold(self) -> bool:
+        """The wrapped model layer's setting (the Interpreter protocol); False without one."""
+        return self.inner.wait_cold if self.inner is not None else False
 
-    def __setattr__(self, name: str, value: Any) -> None:
-        # Settings of the wrapped layer (wait_cold, timeout) go to it, as if it were not wrapped.
-        inner = self.__dict__.get("inner")
-        if name not in self._OWN and inner is not None and hasattr(inner, name):
-            setattr(inner, name, value)
-        else:
-            object.__setattr__(self, name, value)
+    @wait_cold.setter
+    def wait_cold(self, value: bool) -> None:
+        if self.inner is not None:
+            self.inner.wait_cold = value
 
-    def __getattr__(self, name: str) -> Any:
-        # warm, cancel, messages, wait_cold...: the wrapped layer's (only called when not found here).
-        inner = self.__dict__.get("inner")
-        if inner is None:
-            raise AttributeError(name)
-        return getattr(inner, name)
+    def cancel(self) -> None:
+        """Cancel the wrapped layer's running decision (the ranking itself takes milliseconds)."""
+        if self.inner is not None:
+            self.inner.cancel()
 
     def reset(self) -> None:
         """Forget the dialogue (a new session, or a new case in a benchmark)."""
@@ -117,7 +118,7 @@ class GroundedInterpreter:
     def warm(self, world: World) -> None:
         """Embed the world's waypoint phrases, and let the wrapped layer warm up."""
         self.grounder.prepare(world)
-        if self.inner is not None and hasattr(self.inner, "warm"):
+        if self.inner is not None:
             self.inner.warm(world)
 
     def interpret(

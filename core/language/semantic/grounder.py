@@ -19,9 +19,10 @@ from functools import cache
 
 import numpy as np
 
-from core.language.rules.interpreter import cues, load_prompt, stem, words
+from core.language.rules.clauses import cues
+from core.language.rules.text import load_prompt, stem, words
 from core.language.semantic import embedder
-from core.world import World
+from core.world import Waypoint, World
 
 WHOLE_WEIGHT = 0.5  # the whole request against a place's best phrase; the rest: word by word
 
@@ -64,9 +65,9 @@ class _Place:
     vectors: np.ndarray  # one unit row per phrase
 
 
-def place_phrases(wp: object) -> tuple[str, ...]:
+def place_phrases(wp: Waypoint) -> tuple[str, ...]:
     """A waypoint's own words, phrase by phrase: name, aliases, description, knowledge."""
-    texts = [wp.name, *wp.aliases, wp.description, *getattr(wp, "knowledge", ())]  # type: ignore[attr-defined]
+    texts = [wp.name, *wp.aliases, wp.description, *wp.knowledge]
     seen: list[str] = []
     for t in texts:
         t = " ".join(t.split())
