@@ -12,6 +12,7 @@ from core.language.rules.narrator import PRECISION, RulesNarrator, format_number
 from core.language.types import (
     QUERIES,
     SITUATIONS,
+    Alternatives,
     Decision,
     Frame,
     NavState,
@@ -88,7 +89,7 @@ def test_every_situation_and_frame_has_three_or_more_variants(narrator: RulesNar
 def test_templates_use_only_known_fields(narrator: RulesNarrator) -> None:
     snap = moving(nav=NavState("ABORTED", 3.41, 15.4, 4.2, 2, "no path"), recovery="spin")
     known = set(snapshot_fields(snap, Decision("chat", query="unknown_place", mentioned="pool")))
-    known |= set(snapshot_fields(snap, Decision("chat", query="clarify", option_names=("TV", "bedroom TV"))))
+    known |= set(snapshot_fields(snap, Alternatives("chat", query="clarify", option_names=("TV", "bedroom TV"))))
     for frame in Frame:
         for situation in SITUATIONS:
             for case, templates in narrator.phrasings[frame.value][situation].items():

@@ -64,7 +64,7 @@ QUERIES = (
     "places",  # "Where can you go?"
     "greeting",  # "Hello"
     "unknown_place",  # a place the robot does not know: no motion
-    "clarify",  # two places fit about equally well: the robot asks which one (Decision.options), no motion
+    "clarify",  # two places fit about equally well: the robot asks which one (Alternatives.options), no motion
     "invalid",  # empty, garbage, binary, too long, injection attempts: no motion
     "other",  # anything else: a polite reply, no motion
 )
@@ -79,14 +79,20 @@ class Decision:
     query: str | None = None  # one of QUERIES when action == "chat"
     random_choice: bool = False  # the target was picked at random on request
     mentioned: str = ""  # the place the user named when it is unknown (for the reply)
-    # A "clarify" chat: the waypoint ids it asks between, in the order said; a move the dialogue
-    # chose: (target, the other place had it been wrong).
-    options: tuple[str, ...] = ()
-    option_names: tuple[str, ...] = ()  # their display names, for the reply
     reason: str = ""  # why the interpreter decided so (for logs, never shown as robot speech)
 
     def to_dict(self) -> dict[str, Any]:
         return {"action": self.action, "target": self.target}
+
+
+@dataclass(frozen=True)
+class Alternatives(Decision):
+    """A decision that knows the places it weighed (the semantic layer's dialogue): a
+    "clarify" chat asks between ``options``; a move keeps (target, the other one) for "no,
+    the other one". A subclass, so that every other decision keeps its recorded form."""
+
+    options: tuple[str, ...] = ()  # waypoint ids, in the order said
+    option_names: tuple[str, ...] = ()  # their display names, for the reply
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from functools import cache
 from typing import Any
 
 from core.language.rules.text import load_prompt
-from core.language.types import ACTIVE_STATUSES, IDLE, SITUATIONS, Decision, Frame, Snapshot, Utterance
+from core.language.types import ACTIVE_STATUSES, IDLE, SITUATIONS, Alternatives, Decision, Frame, Snapshot, Utterance
 
 # Decimal places of each kind of number said aloud.
 PRECISION: dict[str, int] = {
@@ -118,7 +118,7 @@ def snapshot_fields(
         f["example"] = f["target_name"]
     if decision is not None and decision.mentioned and _sanitise(decision.mentioned):
         f["mentioned"] = _sanitise(decision.mentioned)
-    if decision is not None and len(decision.option_names) >= 2:  # a clarifying question's two places
+    if isinstance(decision, Alternatives) and len(decision.option_names) >= 2:  # a question's two places
         f["option_a"], f["option_b"] = (_sanitise(n) for n in decision.option_names[:2])
     return {k: v for k, v in f.items() if v != "n/a"}
 

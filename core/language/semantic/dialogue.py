@@ -30,7 +30,7 @@ from core.language.interfaces import Interpreter
 from core.language.rules.interpreter import RulesInterpreter
 from core.language.rules.text import load_prompt, stem, words
 from core.language.semantic.grounder import SemanticGrounder, content_words
-from core.language.types import Decision, Snapshot
+from core.language.types import Alternatives, Decision, Snapshot
 from core.world import World
 
 # Tuned on tests/data/indirect_tuning.toml only (bench/grounding.py prints both sets).
@@ -167,7 +167,7 @@ class GroundedInterpreter:
         if s1 >= floor:
             if second and s2 >= ASK_FLOOR and s2 >= ASK_RATIO * s1:
                 names = tuple(world.waypoint(w).name for w in (best, second))
-                return Decision(
+                return Alternatives(
                     "chat",
                     query="clarify",
                     options=(best, second),
@@ -232,17 +232,18 @@ class GroundedInterpreter:
         return None
 
     def _move_to(self, target: str, alternative: str, why: str) -> Decision:
-        return Decision("move", target=target, reason=f"dialogue: {why}", options=(target, alternative))
+        return Alternatives("move", target=target, reason=f"dialogue: {why}", options=(target, alternative))
 
     def _remember(self, d: Decision, text: str, world: World) -> None:
         m = self.memory
-        m.asked = d.options if d.query == "clarify" else ()
+        options = d.options if isinstance(d, Alternatives) else ()
+        m.asked = options if d.query == "clarify" else ()
         m.asked_about = ""
         if d.action == "move" and d.target:
-            if not self.last_ranking and not d.options and not d.random_choice:
+            if not self.last_ranking and not options and not d.random_choice:
                 self.last_ranking = self.grounder.rank(text, world)  # "go to the TV": which is the other?
-            if d.options and len(d.options) > 1 and d.options[1]:
-                m.alternative = d.options[1]
+            if len(options) > 1 and options[1]:
+                m.alternative = options[1]
             elif len(self.last_ranking) > 1 and self.last_ranking[0][0] == d.target:
                 # The runner-up, if it was a real contender: "no, the other one" goes there.
                 second, s2 = self.last_ranking[1]
