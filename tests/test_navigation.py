@@ -8,8 +8,8 @@ import pytest
 
 from core.geometry import wrap_angle
 from core.nav.drive import drive_to
-from core.nav.navigator import GoalStatus
 from core.nav.robot import Robot, RobotConfig
+from core.nav.status import GoalStatus
 from core.world import Box, Pose2D
 
 from .conftest import world

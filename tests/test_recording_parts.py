@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from core.language.types import Decision, Frame
-from core.nav.navigator import GoalStatus
+from core.nav.status import GoalStatus
 from core.recording.cdr import decode_string_message, encode_string_message
 from core.recording.errors import MCAP_MAGIC
 from core.recording.interfaces import SessionRecorder

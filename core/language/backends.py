@@ -30,7 +30,8 @@ from typing import TYPE_CHECKING
 
 from core.language.interfaces import Engine, Interpreter, Narrator
 from core.language.notices import Notices
-from core.language.types import IDLE, Frame, NavState, PoseState, Snapshot
+from core.language.types import Frame, NavState, PoseState, Snapshot
+from core.nav.status import IDLE
 from core.world import World
 
 if TYPE_CHECKING:

@@ -27,7 +27,8 @@ from core.language.llm.generation import Messages, prefix_key
 from core.language.notices import Notices
 from core.language.rules.narrator import snapshot_fields
 from core.language.rules.text import stem, words
-from core.language.types import ACTIVE_STATUSES, QUERIES, SITUATIONS, SUCCEEDED, Decision, Frame, Snapshot
+from core.language.types import QUERIES, SITUATIONS, Decision, Frame, Snapshot
+from core.nav.status import ACTIVE_STATUSES, SUCCEEDED
 from core.world import World
 
 NONE = "none"

@@ -19,7 +19,8 @@ from functools import cache
 from typing import Any
 
 from core.language.rules.text import load_prompt
-from core.language.types import ACTIVE_STATUSES, IDLE, SITUATIONS, Alternatives, Decision, Frame, Snapshot, Utterance
+from core.language.types import SITUATIONS, Alternatives, Decision, Frame, Snapshot, Utterance
+from core.nav.status import ACTIVE_STATUSES, IDLE
 
 # Decimal places of each kind of number said aloud.
 PRECISION: dict[str, int] = {
