@@ -212,7 +212,7 @@ def test_the_default_backend_wraps_its_command_layer_and_rules_stays_bare():
 
 
 def test_a_session_asks_then_goes_where_the_answer_says():
-    from core.session.script import build_core
+    from core.session.builder import build_core
 
     backend = with_meaning(make_backend("rules"))
     core = build_core("small_house", seed=1, frame="teleological", backend=backend)
