@@ -169,6 +169,9 @@ def _register_optional() -> None:
     from bench.report import bench_report
 
     BENCHMARKS["report"] = bench_report
+    from bench.grounding import bench_grounding
+
+    BENCHMARKS["grounding"] = bench_grounding
     try:
         from bench.language import bench_language
     except ImportError:

@@ -65,6 +65,7 @@ QUERIES = (
     "places",  # "Where can you go?"
     "greeting",  # "Hello"
     "unknown_place",  # a place the robot does not know: no motion
+    "clarify",  # two places fit about equally well: the robot asks which one (Alternatives.options), no motion
     "invalid",  # empty, garbage, binary, too long, injection attempts: no motion
     "other",  # anything else: a polite reply, no motion
 )
@@ -83,6 +84,16 @@ class Decision:
 
     def to_dict(self) -> dict[str, Any]:
         return {"action": self.action, "target": self.target}
+
+
+@dataclass(frozen=True)
+class Alternatives(Decision):
+    """A decision that knows the places it weighed (the semantic layer's dialogue): a
+    "clarify" chat asks between ``options``; a move keeps (target, the other one) for "no,
+    the other one". A subclass, so that every other decision keeps its recorded form."""
+
+    options: tuple[str, ...] = ()  # waypoint ids, in the order said
+    option_names: tuple[str, ...] = ()  # their display names, for the reply
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from core.language.llm.guard import guard, tidy
 from core.language.llm.model_file import embedded_model_path, llama_cpp_available
 from core.language.llm.narrator import LLMNarrator, is_canceled
 from core.language.llm.prompts import (
+    MODEL_NEVER,
     command_prompt,
     decision_gbnf,
     decision_options,
@@ -38,6 +39,7 @@ from core.language.llm.prompts import (
 )
 from core.language.rules.interpreter import RulesInterpreter
 from core.language.rules.narrator import RulesNarrator
+from core.language.semantic.dialogue import GroundedInterpreter
 from core.language.types import QUERIES, SITUATIONS, Decision, Frame
 from tests.conftest import world
 
@@ -61,7 +63,7 @@ def test_schema_options_and_grammar_agree():
     schema = decision_schema(w)
     props = schema["properties"]
     options = decision_options(w)
-    assert len(options) == len(w.waypoints) + len(QUERIES) - 1 + 1
+    assert len(options) == len(w.waypoints) + len(QUERIES) - len(MODEL_NEVER) + 1
     gbnf = decision_gbnf(w)
     for text in options:
         d, why = parse_decision(text, w)
@@ -247,7 +249,11 @@ def backend():
 def test_embedded_backend_records_what_it_runs(backend):
     assert backend.name == "embedded" and backend.blocking
     assert backend.model.endswith(".gguf") and len(backend.model_hash) == 64
-    assert isinstance(backend.interpreter, LLMInterpreter) and isinstance(backend.narrator, LLMNarrator)
+    # The model layer, inside the semantic layer that every backend but rules has.
+    assert isinstance(backend.interpreter, GroundedInterpreter) and isinstance(
+        backend.interpreter.inner, LLMInterpreter
+    )
+    assert isinstance(backend.narrator, LLMNarrator)
 
 
 def _valid(decision: Decision, world_ids: tuple[str, ...]) -> bool:

@@ -32,6 +32,9 @@ from core.nav.status import ACTIVE_STATUSES, SUCCEEDED
 from core.world import World
 
 NONE = "none"
+# Queries a model never answers with: refusing input is the rules' call, and asking which of two
+# places is the semantic layer's (core.language.semantic.dialogue), which knows the two.
+MODEL_NEVER = frozenset({"invalid", "clarify"})
 
 _SECTION = re.compile(r"^\[(system|user|assistant)\]\s*$")
 PLACEHOLDER = re.compile(r"\{(\w+)\}")  # a field of a prompt file, a fact line or a lead
@@ -111,7 +114,7 @@ def decision_schema(world: World) -> dict[str, Any]:
         "properties": {
             "action": {"type": "string", "enum": ["move", "chat", "stop"]},
             "target": {"type": "string", "enum": [*world.waypoint_ids, NONE]},
-            "query": {"type": "string", "enum": [*QUERIES, NONE]},
+            "query": {"type": "string", "enum": [*(q for q in QUERIES if q != "clarify"), NONE]},
         },
         "required": ["action", "target", "query"],
         "additionalProperties": False,
@@ -139,7 +142,7 @@ def decision_gbnf(world: World) -> str:
             f'chat ::= "chat\\", " {t} "none\\", " {q} query "\\"}}"',
             f'stop ::= "stop\\", " {t} "none\\", " {q} "none\\"}}"',
             f"place ::= {_gbnf_alt(world.waypoint_ids)}",
-            f"query ::= {_gbnf_alt([q for q in QUERIES if q != 'invalid'])}",
+            f"query ::= {_gbnf_alt([q for q in QUERIES if q not in MODEL_NEVER])}",
         ]
     )
 
@@ -154,7 +157,7 @@ def decision_options(world: World) -> list[str]:
         return json.dumps({"action": action, "target": target, "query": query})
 
     out = [js("move", wp, NONE) for wp in world.waypoint_ids]
-    out += [js("chat", NONE, q) for q in QUERIES if q != "invalid"]
+    out += [js("chat", NONE, q) for q in QUERIES if q not in MODEL_NEVER]
     out.append(js("stop", NONE, NONE))
     return out
 
@@ -176,7 +179,7 @@ def parse_decision(text: str, world: World) -> tuple[Decision | None, str]:
         return Decision("move", target=target), ""
     if action == "stop":
         return Decision("stop"), ""
-    if query not in QUERIES or query == "invalid":
+    if query not in QUERIES or query in MODEL_NEVER:
         query = "other"
     return Decision("chat", query=query), ""
 
