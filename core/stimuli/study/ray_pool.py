@@ -8,7 +8,7 @@ same, byte for byte, as a local build's.
 
 ``local`` starts a cluster in this process's machine (``ray.init(num_cpus=workers,
 include_dashboard=False)``) and stops it at the end; an address (``ray://head:10001`` or
-``auto``) joins a running one, whose nodes must have mentalist installed (see docs/stimuli.md).
+``auto``) joins a running one, whose nodes must have mentalist installed (see the README, "On a Ray cluster").
 """
 
 from __future__ import annotations
