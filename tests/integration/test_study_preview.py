@@ -83,8 +83,8 @@ def test_every_video_plays_and_every_track_loads(served: tuple[str, Path], tmp_p
         try:
             page = browser.new_page()
             page.on("request", lambda r: requests.append(r.url))
-            failed: list[str] = []
-            page.on("requestfailed", lambda r: failed.append(r.url))
+            failed: list[tuple[str, str]] = []
+            page.on("requestfailed", lambda r: failed.append((r.url, r.failure or "")))
             page.goto(f"{base}/index.html")
             results = page.evaluate(PLAY_ALL)
             tables = page.locator("table.list").count()
@@ -103,4 +103,6 @@ def test_every_video_plays_and_every_track_loads(served: tuple[str, Path], tmp_p
             assert r["trackStates"][0]["cues"] >= 3, r
     assert tables == 8 and rows == 8 * (1 + 2)  # 8 lists: a header and two positions each
     assert all(url.startswith(base) for url in requests), [u for u in requests if not u.startswith(base)]
-    assert not [u for u in failed if not u.endswith("favicon.ico")]
+    # A media element cancels its own range requests as it buffers (net::ERR_ABORTED); whether a
+    # video loaded is the mediaError and playback checks above. Any other failure is a fault.
+    assert not [(u, why) for u, why in failed if not u.endswith("favicon.ico") and "ERR_ABORTED" not in why]
