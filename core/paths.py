@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from datetime import datetime
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -40,3 +41,12 @@ def sha256_file(path: str | Path, block: int = 1 << 20) -> str:
         while chunk := f.read(block):
             h.update(chunk)
     return h.hexdigest()
+
+
+def new_recording_path(directory: Path, prefix: str) -> Path:
+    """``<prefix>-<timestamp>.mcap`` in ``directory``, never a file that exists (two in one second)."""
+    stem = f"{prefix}-{datetime.now():%Y%m%d-%H%M%S}"
+    path, n = directory / f"{stem}.mcap", 2
+    while path.exists():
+        path, n = directory / f"{stem}-{n}.mcap", n + 1
+    return path

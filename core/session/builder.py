@@ -12,7 +12,6 @@ from __future__ import annotations
 import platform
 import time
 from dataclasses import dataclass
-from datetime import datetime
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from core.language.backends import make_backend
 from core.language.interfaces import LanguageBackend
 from core.language.types import Frame
 from core.nav.robot import Robot, RobotConfig
+from core.paths import new_recording_path
 from core.recording.interfaces import SessionRecorder
 from core.session.cycle import SessionCore
 from core.session.policy import FramePolicy
@@ -173,11 +173,7 @@ def start_recording(core: SessionCore, path: Path, scenario: str = "") -> None:
 
 def recording_path(directory: Path, world: str) -> Path:
     """A new timestamped file name in ``directory``; never one that exists (two recordings in one second)."""
-    stem = f"session-{datetime.now():%Y%m%d-%H%M%S}-{world}"
-    path, n = directory / f"{stem}.mcap", 2
-    while path.exists():
-        path, n = directory / f"{stem}-{n}.mcap", n + 1
-    return path
+    return new_recording_path(directory, f"session-{world}")
 
 
 def _open_recorder(path: Path, metadata: dict[str, str]) -> SessionRecorder:

@@ -43,6 +43,17 @@ def token_hash(token: str) -> str:
     return hashlib.sha256(token.encode("utf-8", "surrogatepass")).hexdigest()
 
 
+def score_attention(s: Session, p: Participant) -> list[bool]:
+    """Store on ``p`` how its attention checks went (total, correct, all passed); returns each check's result."""
+    checks = s.scalars(
+        select(Response.detail).where(Response.participant_id == p.id, Response.measure.like("attention.%"))
+    ).all()
+    passed = [json.loads(d)["passed"] for d in checks if d]
+    p.attention_total, p.attention_correct = len(passed), sum(passed)
+    p.attention_passed = all(passed) if passed else None
+    return passed
+
+
 class Study:
     """One study: a stimulus set, its instruments and the database its answers go to."""
 
@@ -237,12 +248,7 @@ class Study:
         with self.db.transaction() as s:
             p = self._participant(s, token)
             if p.stage == "debrief":
-                checks = s.scalars(
-                    select(Response.detail).where(Response.participant_id == p.id, Response.measure.like("attention.%"))
-                ).all()
-                passed = [json.loads(d)["passed"] for d in checks if d]
-                p.attention_total, p.attention_correct = len(passed), sum(passed)
-                p.attention_passed = all(passed) if passed else None
+                passed = score_attention(s, p)
                 p.comments = comments
                 p.completion_code = self.sset.setting("completion_code") or secrets.token_hex(4).upper()
                 p.stage, p.status, p.finished_at = "complete", "completed", now

@@ -27,6 +27,7 @@ from sqlalchemy import BigInteger, DateTime, ForeignKey, String, Text, select
 from sqlalchemy.orm import Mapped, Session, mapped_column
 
 from core.study.db import Base, Database, Participant, Response, log_event, utcnow
+from core.study.flow import score_attention
 from core.study.instruments import Instruments
 
 FRAMES = ("intentional", "teleological", "mechanistic")
@@ -268,12 +269,7 @@ class LabStudy:
             missing = [page for page in PAGES if page not in self._answered(s, p.id)]
             if missing:
                 raise LabError(f"the questionnaire is not finished: {', '.join(missing)} missing")
-            checks = s.scalars(
-                select(Response.detail).where(Response.participant_id == p.id, Response.measure.like("attention.%"))
-            ).all()
-            passed = [json.loads(d)["passed"] for d in checks if d]
-            p.attention_total, p.attention_correct = len(passed), sum(passed)
-            p.attention_passed = all(passed) if passed else None
+            passed = score_attention(s, p)
             p.stage, p.status, p.position, p.finished_at, p.last_seen_at = "complete", "completed", 1, now, now
             lab.stage, lab.finished_at = "complete", now
             log_event(s, "lab_completed", p.id, attention=f"{sum(passed)}/{len(passed)}")

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from textual.app import App
 
+from core.paths import new_recording_path
 from core.study.db import Database, DatabaseError
 from core.study.instruments import load_instruments
 from core.study.lab import LabError, LabStudy
@@ -35,11 +35,7 @@ class LabLaunch:
 
 def lab_recording_path(directory: Path, pseudonym: str) -> Path:
     """``lab-<participant>-<timestamp>.mcap``: named by the pseudonym, never by the frame."""
-    stem = f"lab-{pseudonym}-{dt.datetime.now():%Y%m%d-%H%M%S}"
-    path, n = directory / f"{stem}.mcap", 2
-    while path.exists():
-        path, n = directory / f"{stem}-{n}.mcap", n + 1
-    return path
+    return new_recording_path(directory, f"lab-{pseudonym}")
 
 
 def build_lab(
