@@ -43,9 +43,9 @@ def sha256_file(path: str | Path, block: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def new_recording_path(directory: Path, prefix: str) -> Path:
-    """``<prefix>-<timestamp>.mcap`` in ``directory``, never a file that exists (two in one second)."""
-    stem = f"{prefix}-{datetime.now():%Y%m%d-%H%M%S}"
+def new_recording_path(directory: Path, prefix: str, suffix: str = "") -> Path:
+    """``<prefix>-<timestamp>[-<suffix>].mcap`` in ``directory``, never a file that exists (two in one second)."""
+    stem = f"{prefix}-{datetime.now():%Y%m%d-%H%M%S}" + (f"-{suffix}" if suffix else "")
     path, n = directory / f"{stem}.mcap", 2
     while path.exists():
         path, n = directory / f"{stem}-{n}.mcap", n + 1

@@ -173,7 +173,7 @@ def start_recording(core: SessionCore, path: Path, scenario: str = "") -> None:
 
 def recording_path(directory: Path, world: str) -> Path:
     """A new timestamped file name in ``directory``; never one that exists (two recordings in one second)."""
-    return new_recording_path(directory, f"session-{world}")
+    return new_recording_path(directory, "session", world)
 
 
 def _open_recorder(path: Path, metadata: dict[str, str]) -> SessionRecorder:
