@@ -149,7 +149,12 @@ def camera_kwargs(renderer: str) -> dict[str, object]:
     TinyRenderer's shadows cost about 3.5 times its plain frame (230 against 66 ms at 640x480),
     so the fallback keeps the light and drops the shadow.
     """
-    common = {"lightDirection": list(LIGHT_DIRECTION), "lightColor": list(LIGHT_COLOR)}
+    # No segmentation mask: nothing reads it, and drawing it is a second pass (a quarter of an EGL frame).
+    common = {
+        "lightDirection": list(LIGHT_DIRECTION),
+        "lightColor": list(LIGHT_COLOR),
+        "flags": p.ER_NO_SEGMENTATION_MASK,
+    }
     if renderer == "egl":
         return {"renderer": p.ER_BULLET_HARDWARE_OPENGL, "shadow": 1, **common}
     return {
