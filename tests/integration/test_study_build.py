@@ -210,3 +210,43 @@ def test_cli_prints_a_json_summary_and_a_bar_per_stage(ref: tuple[Path, dict]) -
     for stage in ("simulate", "narrate", "render", "audit"):
         assert stage in run.stderr  # the rich bars, on stderr
     assert "ETA" in run.stderr and "Traceback" not in run.stderr
+
+
+def _frames(path: Path) -> list:
+    with av.open(str(path)) as container:
+        return [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+
+
+def test_burn_in_writes_each_explained_item_with_its_subtitles_drawn_in(ref: tuple[Path, dict], tmp_path: Path) -> None:
+    out, _ = ref
+    study_file = tmp_path / "burned.toml"
+    study_file.write_text(STUDY.read_text().replace('design = "between"', 'design = "between"\nburn_in = true'))
+    copy = tmp_path / "set"
+    shutil.copytree(out, copy)
+    summary = build(load_study(study_file), copy, workers=2)
+    # The behaviours, words and bare videos are the reference's: only the burned-in videos are new.
+    assert summary["built"] == {"simulate": 0, "narrate": 0, "render": 8}
+    manifest = json.loads((copy / "manifest.json").read_text())
+    assert manifest["study"]["burn_in"] is True and manifest["renderer"] == "tiny"
+    item = json.loads((copy / "table" / "intentional" / "item.json").read_text())
+    assert item["views"]["plan"]["video_burned_in"] == "plan_view.mp4"
+    assert "video_burned_in" not in json.loads((copy / "table" / "bare" / "item.json").read_text())["views"]["plan"]
+    cue_times = [c.split(" --> ")[0] for c in (copy / "table/intentional/subtitles.vtt").read_text().split("\n\n")[1:]]
+    assert cue_times
+    for view in ("plan_view.mp4", "front_view.mp4"):
+        assert f"table/intentional/{view}" in manifest["files"]
+        bare, burned = _frames(copy / "table" / view), _frames(copy / "table" / "intentional" / view)
+        assert len(bare) == len(burned)
+        h = bare[0].shape[0]
+        # Captions sit in a band at the bottom: some frame differs there, the top stays the picture.
+        diff = [
+            float(abs(a[h * 3 // 4 :].astype(int) - b[h * 3 // 4 :].astype(int)).mean())
+            for a, b in zip(bare, burned, strict=True)
+        ]
+        top = [
+            float(abs(a[: h // 4].astype(int) - b[: h // 4].astype(int)).mean())
+            for a, b in zip(bare, burned, strict=True)
+        ]
+        assert max(diff) > 20 and max(top) < 8
+    result = check(copy)
+    assert result["ok"], result["problems"]

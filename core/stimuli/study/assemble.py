@@ -30,6 +30,8 @@ def item_entry(study: Study, task: str, condition: str, duration: float) -> dict
         if condition != "bare":
             entry["subtitles_vtt"] = f"{task}/{condition}/subtitles.vtt"
             entry["subtitles_srt"] = f"{task}/{condition}/subtitles.srt"
+            if study.burn_in:  # the same video with the subtitles drawn in
+                entry["video_burned_in"] = f"{task}/{condition}/{VIDEO[view]}"
         views[view] = entry
     return {
         "item": f"{task}/{condition}",
@@ -74,8 +76,12 @@ def assemble(
     sim_info: dict[str, dict[str, Any]],
     narrate_info: dict[tuple[str, str], dict[str, Any]],
     ends: dict[str, float],
+    renderer: str | None = None,
 ) -> dict[str, Any]:
-    """Write the items' descriptions, the lists, the preview and the manifest; returns a summary."""
+    """Write the items' descriptions, the lists, the preview and the manifest; returns a summary.
+
+    ``renderer`` is the one that drew the front views ("egl" or "tiny"; None without them).
+    """
     from core.stimuli.study.preview import index_html
 
     task_ids = [t.id for t in study.tasks]
@@ -103,7 +109,9 @@ def assemble(
             "fps": study.fps,
             "size": list(study.size),
             "llm": study.llm,
+            "burn_in": study.burn_in,
         },
+        "renderer": renderer,
         "language": model.to_dict(),
         "versions": {
             "python": platform.python_version(),

@@ -91,19 +91,60 @@ def sim_node(study: Study, task: Any, model: ModelIdentity) -> Node:
     return Node(f"simulate {task.id}", "simulate", task.id, key, outputs, args)
 
 
-def task_nodes(study: Study, task_id: str, behaviour_sha: str, model: ModelIdentity) -> list[Node]:
+def _render_args(study: Study, what: str, renderer: str) -> dict[str, Any]:
+    """A render job's arguments (the renderer only where it draws: the front view)."""
+    args: dict[str, Any] = {"what": what, "fps": study.fps, "size": study.size}
+    if what == "front":
+        args["renderer"] = renderer
+    return args
+
+
+def task_nodes(
+    study: Study, task_id: str, behaviour_sha: str, model: ModelIdentity, renderer: str = "tiny"
+) -> list[Node]:
     """The nodes made from one task's behaviour: its videos first (the longest jobs), then its words."""
     nodes = []
     for what in [*(v for v in ("front", "plan") if v in study.views), "trajectory"]:
         name = jobs.RENDER_FILES[what]
-        key = node_key("render", behaviour=behaviour_sha, what=what, fps=study.fps, size=list(study.size))
-        args = {"what": what, "fps": study.fps, "size": study.size}
+        args = _render_args(study, what, renderer)
+        key = node_key("render", behaviour=behaviour_sha, **{**args, "size": list(study.size)})
         nodes.append(Node(f"render {task_id}/{what}", "render", task_id, key, {name: f"{task_id}/{name}"}, args))
     for frame in study.frames:
         key = node_key("narrate", behaviour=behaviour_sha, frame=frame, model=model.to_dict())
         outputs = {n: f"{task_id}/{frame}/{n}" for n in ("transcript.jsonl", "subtitles.vtt", "subtitles.srt")}
         args = {"frame": frame, "llm": study.llm}
         nodes.append(Node(f"narrate {task_id}/{frame}", "narrate", task_id, key, outputs, args))
+    return nodes
+
+
+def burn_in_nodes(
+    study: Study, task_id: str, frame: str, behaviour_sha: str, transcript: Path, renderer: str = "tiny"
+) -> list[Node]:
+    """The study's ``burn_in`` videos of one explained item: each view with the frame's subtitles drawn in.
+
+    The captions are the cues of the frame's transcript (the lines its subtitle files hold), so
+    the node's key is made from that transcript's bytes as well as the behaviour's.
+    """
+    from core.paths import sha256_file
+    from core.stimuli.subtitles import cues
+
+    lines = [json.loads(line) for line in transcript.read_text(encoding="utf-8").splitlines() if line.strip()]
+    cue_list = [list(c) for c in cues(lines, 0.0)]  # the videos start at the session's start
+    nodes = []
+    for what in (v for v in ("front", "plan") if v in study.views):
+        name = jobs.RENDER_FILES[what]
+        args = {**_render_args(study, what, renderer), "cues": cue_list}
+        key = node_key(
+            "burn_in",
+            behaviour=behaviour_sha,
+            transcript=sha256_file(transcript),
+            what=what,
+            fps=study.fps,
+            size=list(study.size),
+            renderer=args.get("renderer"),
+        )
+        outputs = {name: f"{task_id}/{frame}/{name}"}
+        nodes.append(Node(f"render {task_id}/{frame}/{what}", "render", task_id, key, outputs, args))
     return nodes
 
 
@@ -148,7 +189,7 @@ def build(
     totals = {
         "simulate": n_tasks,
         "narrate": n_tasks * len(study.frames),
-        "render": n_tasks * n_renders,
+        "render": n_tasks * n_renders + (n_tasks * len(study.frames) * len(study.views) if study.burn_in else 0),
         "audit": n_tasks * len(study.frames),
     }
     done = dict.fromkeys(STAGES, 0)
@@ -168,7 +209,16 @@ def build(
     except OSError as exc:
         raise BuildError(f"{out}: cannot create the output folder: {exc}") from exc
 
+    renderer, notes = "tiny", []
+    if "front" in study.views:
+        from core.sim.renderer import choose  # EGL where it starts here; every worker is given this one
+
+        choice = choose("auto")
+        renderer = choice.name
+        if choice.notice:
+            notes.append(choice.notice)
     behaviours: dict[str, dict[str, Any]] = {}
+    behaviour_sha: dict[str, str] = {}
     sims = {t.id: sim_node(study, t, model) for t in study.tasks}
     task_ids = [t.id for t in study.tasks]
     pending: dict[cf.Future, Node] = {}
@@ -185,19 +235,35 @@ def build(
                 pool = LocalPool(workers)
         return pool
 
+    def run(children: list[Node], behaviour: dict[str, Any]) -> None:
+        for child in children:
+            if is_built(out, child):
+                counts["skipped"][child.stage] += 1
+                tick(child.stage)
+                if child.stage == "narrate":
+                    narrated(child)
+            else:
+                data = _render_input(behaviour) if child.stage == "render" else behaviour
+                pending[executor().submit(child, data)] = child
+
     def behaviour_ready(task_id: str) -> None:
         node = sims[task_id]
         path = out / node.outputs["behaviour.json"]
         behaviours[task_id] = behaviour = json.loads(path.read_text(encoding="utf-8"))
         from core.paths import sha256_file
 
-        for child in task_nodes(study, task_id, sha256_file(path), model):
-            if is_built(out, child):
-                counts["skipped"][child.stage] += 1
-                tick(child.stage)
-            else:
-                data = _render_input(behaviour) if child.stage == "render" else behaviour
-                pending[executor().submit(child, data)] = child
+        behaviour_sha[task_id] = sha256_file(path)
+        run(task_nodes(study, task_id, behaviour_sha[task_id], model, renderer), behaviour)
+
+    def narrated(node: Node) -> None:
+        """A frame's words are there: its burned-in videos can be made (the study's ``burn_in``)."""
+        if study.burn_in:
+            frame = node.args["frame"]
+            transcript = out / node.outputs["transcript.jsonl"]
+            run(
+                burn_in_nodes(study, node.task, frame, behaviour_sha[node.task], transcript, renderer),
+                behaviours[node.task],
+            )
 
     try:
         # The longest simulations first: with the renders that follow them they are the critical path.
@@ -229,6 +295,8 @@ def build(
                 tick(node.stage)
                 if node.stage == "simulate":
                     behaviour_ready(node.task)
+                elif node.stage == "narrate":
+                    narrated(node)
     finally:
         for future in pending:
             future.cancel()
@@ -250,7 +318,7 @@ def build(
         (t, f): stamp_info(out, Node(f"narrate {t}/{f}", "narrate", t, "", {})) for t in task_ids for f in study.frames
     }
     ends = {t: float(behaviours[t]["end"]) for t in task_ids}
-    summary = assemble(out, study, model, sim_info, narrate_info, ends)
+    summary = assemble(out, study, model, sim_info, narrate_info, ends, renderer if "front" in study.views else None)
     return {
         **summary,
         "out": str(out),
@@ -260,7 +328,18 @@ def build(
         "stage_job_s": stage_s,
         "workers": workers,
         "ray": ray,
+        "notes": notes,
     }
 
 
-__all__ = ["STAGES", "AuditError", "BuildError", "LocalPool", "build", "check_backend", "sim_node", "task_nodes"]
+__all__ = [
+    "STAGES",
+    "AuditError",
+    "BuildError",
+    "LocalPool",
+    "build",
+    "burn_in_nodes",
+    "check_backend",
+    "sim_node",
+    "task_nodes",
+]

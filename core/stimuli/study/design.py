@@ -9,6 +9,7 @@ fps = 10
 size = "640x480"
 llm = "rules"            # the narrator and decider of every task: any --llm value
 design = "between"       # frame between participants (the default), or "within"
+burn_in = false          # also write each explained item's videos with its subtitles drawn in
 
 [[task]]
 id = "wellness"
@@ -37,7 +38,7 @@ from core.session.scenario import STEP_KINDS, Scenario, ScenarioError, load_scen
 
 VIEWS = ("plan", "front")
 DESIGNS = ("between", "within")
-TOP_KEYS = {"name", "description", "seed", "frames", "views", "fps", "size", "llm", "design", "task"}
+TOP_KEYS = {"name", "description", "seed", "frames", "views", "fps", "size", "llm", "design", "burn_in", "task"}
 TASK_KEYS = {"id", "scenario", "world", "steps", "seed", "description"}
 _ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 # Folder names the layout uses itself: a task may not take them.
@@ -78,6 +79,7 @@ class Study:
     llm: str
     design: str
     tasks: tuple[StudyTask, ...]
+    burn_in: bool = False  # explained items' videos also with their subtitles drawn in (<task>/<frame>/)
 
     @property
     def conditions(self) -> tuple[str, ...]:
@@ -206,12 +208,15 @@ def parse_study(data: dict[str, Any], path: Path, sha256: str = "") -> Study:
     design = data.get("design", "between")
     if design not in DESIGNS:
         _fail(source, "design", f'expected "between" or "within", got {design!r}')
+    burn_in = data.get("burn_in", False)
+    if not isinstance(burn_in, bool):
+        _fail(source, "burn_in", f"expected true or false, got {burn_in!r}; e.g. burn_in = true")
     raw_tasks = data.get("task")
     if not isinstance(raw_tasks, list) or not raw_tasks:
         _fail(source, "task", 'a study needs at least one [[task]] with an id and a scenario or steps; e.g. id = "t1"')
     seen: set[str] = set()
     tasks = tuple(_task(raw, i, path.parent, source, seed, seen) for i, raw in enumerate(raw_tasks))
-    return Study(name.strip(), path, sha256, seed, frames, views, fps, size, llm, design, tasks)
+    return Study(name.strip(), path, sha256, seed, frames, views, fps, size, llm, design, tasks, burn_in)
 
 
 def load_study(path: str | Path) -> Study:

@@ -9,7 +9,8 @@ item files; ``log`` holds wall-clock figures (times, model latencies) for the bu
   decisions and narrating, and returns its behaviour (``behaviour.json``) and its recording.
 * :func:`narrate` re-narrates that behaviour's chat in one frame with the study's backend
   (:func:`core.stimuli.renarrate.renarrate_lines`): the transcript and its subtitles.
-* :func:`render` draws one view's video (``plan``, ``front``) or the trajectory figure.
+* :func:`render` draws one view's video (``plan``, ``front``) or the trajectory figure; given a
+  frame's subtitle cues, the same video with them burned in (the study's ``burn_in``).
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ import numpy as np
 
 BEHAVIOUR_TOPICS = {"/ground_truth", "/plan", "/chat", "/events", "/bdi/transition"}
 WALL_CLOCK_FIELDS = ("latency",)  # per-line fields measured in wall-clock time: build log only
-FRONT_SCALE = 0.5  # the front camera renders at half size, upscaled (TinyRenderer's cost grows with pixels)
 RENDERS = ("plan", "front", "trajectory")
 RENDER_FILES = {"plan": "plan_view.mp4", "front": "front_view.mp4", "trajectory": "trajectory.png"}
 _BACKENDS: dict[str, Any] = {}  # one backend per model spec and process: a model loads once
@@ -208,8 +208,21 @@ def _world(behaviour: dict[str, Any]) -> Any:
     return load_world(behaviour["world"])
 
 
-def render(behaviour: dict[str, Any], what: str, fps: int, size: tuple[int, int]) -> dict[str, Any]:
-    """One view's video of the whole session (``plan``, ``front``), or the ``trajectory`` figure."""
+def render(
+    behaviour: dict[str, Any],
+    what: str,
+    fps: int,
+    size: tuple[int, int],
+    renderer: str = "tiny",
+    cues: list[Any] | None = None,
+) -> dict[str, Any]:
+    """One view's video of the whole session (``plan``, ``front``), or the ``trajectory`` figure.
+
+    The front view is rendered at ``size`` itself by ``renderer`` (``egl`` or ``tiny``, chosen by
+    the driver for every worker alike: a worker where it does not start fails the job rather than
+    make other bytes). ``cues`` (start, end, text in video seconds): the video with them burned in.
+    """
+    from core.stimuli.captions import Captions
     from core.stimuli.render import FrontCamera, PlanRenderer, VideoWriter
 
     t0 = time.perf_counter()
@@ -220,6 +233,11 @@ def render(behaviour: dict[str, Any], what: str, fps: int, size: tuple[int, int]
     xy = {w.id: (w.pose.x, w.pose.y) for w in world.waypoints}
     plans = behaviour["plans"]
     name = RENDER_FILES[what]
+    captions = Captions([tuple(c) for c in cues], size) if cues is not None else None
+
+    def burned(rgb: np.ndarray, k: int) -> np.ndarray:
+        return captions.burn(rgb, k / fps) if captions is not None else rgb
+
     with tempfile.TemporaryDirectory(prefix="mentalist-study-render-") as tmp:
         path = Path(tmp) / name
         if what == "trajectory":
@@ -246,14 +264,18 @@ def render(behaviour: dict[str, Any], what: str, fps: int, size: tuple[int, int]
                         view.trail(canvas, trail[k - 1 : k + 1])
                     img = canvas.copy()
                     view.robot(img, *map(float, poses[k]))
-                    writer.write(np.asarray(img))
+                    writer.write(burned(np.asarray(img), k))
         elif what == "front":
-            w, h = (max(16, 2 * round(s * FRONT_SCALE / 2)) for s in size)
-            camera = FrontCamera(world, w, h)
+            camera = FrontCamera(world, size[0], size[1], renderer)
             try:
+                if camera.renderer != renderer:
+                    raise RuntimeError(
+                        f"the {renderer} renderer did not start in this worker ({camera.render_notice}); "
+                        "its front view would differ from the other workers'"
+                    )
                 with VideoWriter(path, fps, size) as writer:
-                    for x, y, yaw in poses:
-                        writer.write(camera.render(float(x), float(y), float(yaw)))
+                    for k, (x, y, yaw) in enumerate(poses):
+                        writer.write(burned(camera.render(float(x), float(y), float(yaw)), k))
             finally:
                 camera.close()
         else:

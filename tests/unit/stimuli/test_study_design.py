@@ -55,6 +55,7 @@ BAD = [
     (GOOD.replace('views = ["plan"]', 'views = ["side"]'), ["views", "plan or front"]),
     (GOOD.replace('name = "t"', 'name = "t"\ndesign = "mixed"'), ["design", "between", "within"]),
     (GOOD.replace('name = "t"', 'name = "t"\nllm = "gpt5"'), ["llm", "unknown backend", "rules"]),
+    (GOOD.replace('name = "t"', 'name = "t"\nburn_in = "yes"'), ["burn_in", "true or false"]),
     (GOOD.replace('name = "t"', 'name = "t"\nllm = "gguf:nope.gguf"'), ["llm", "nope.gguf", "no such model"]),
     (GOOD.replace('"small_house"', '"castle"'), ["task a", "world", "castle"]),
     (GOOD.replace('say = "Go to the kitchen table"', "say = 3"), ["task a", "steps[0].say", "string"]),
