@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import json
+import os
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -49,12 +50,30 @@ class AuditError(BuildError):
         self.failures = failures
 
 
+def raster_threads(workers: int) -> str:
+    """Mesa llvmpipe threads for each of ``workers`` processes: the cores shared out, at least one.
+
+    llvmpipe takes every core by default, so N rendering workers would run N x cores threads.
+    """
+    return str(max(1, (os.cpu_count() or 1) // max(1, workers)))
+
+
+def _worker_start(threads: str) -> None:
+    """A pool worker's start: its share of the cores for the EGL renderer (before Mesa loads)."""
+    os.environ.setdefault("LP_NUM_THREADS", threads)
+
+
 class LocalPool:
     """Jobs in worker processes (spawned: no PyBullet client or model thread is forked)."""
 
     def __init__(self, workers: int) -> None:
         self.workers = max(1, int(workers))
-        self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
+        self._pool = cf.ProcessPoolExecutor(
+            self.workers,
+            mp_context=get_context("spawn"),
+            initializer=_worker_start,
+            initargs=(raster_threads(self.workers),),
+        )
 
     def submit(self, node: Node, behaviour: dict[str, Any] | None) -> cf.Future:
         if node.stage == "simulate":

@@ -51,7 +51,8 @@ class RayPool:
                     num_cpus=max(1, int(workers)),
                     include_dashboard=False,
                     log_to_driver=False,
-                    runtime_env={"env_vars": {"PYTHONPATH": path}},
+                    # Each task has one CPU: one llvmpipe thread for its renders (as the local pool's share).
+                    runtime_env={"env_vars": {"PYTHONPATH": path, "LP_NUM_THREADS": "1"}},
                 )
             else:
                 ray.init(address=address, log_to_driver=False)

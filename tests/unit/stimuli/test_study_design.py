@@ -105,3 +105,13 @@ def test_check_of_a_folder_that_is_not_a_set_exits_2(tmp_path: Path, capsys: pyt
     assert main(["stimuli", "check", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "no manifest.json" in err and "Traceback" not in err
+
+
+def test_render_workers_share_the_cores_out_for_llvmpipe() -> None:
+    import os
+
+    from core.stimuli.study.build import raster_threads
+
+    cores = os.cpu_count() or 1
+    assert raster_threads(1) == str(cores)
+    assert raster_threads(cores) == "1" and raster_threads(4 * cores) == "1"
