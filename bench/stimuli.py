@@ -62,6 +62,19 @@ def bench_stimuli(quick: bool = False) -> list[Figure]:
         one, _ = _timed_build(study, tmp / "w1", workers=1)
         figures.append(figure(GROUP, f"{name}.toml, rules, 1 worker, from nothing", one, "s"))
         figures.append(figure(GROUP, "speed-up: 2 workers against 1", one / two, "x", ">= 1.7"))
+        # A lone worker's EGL renderer (Mesa llvmpipe) already draws on every core; the pool's
+        # own scaling shows against a worker held to one raster thread, as each of 2 workers is.
+        before = os.environ.get("LP_NUM_THREADS")
+        os.environ["LP_NUM_THREADS"] = "1"
+        try:
+            one_t, _ = _timed_build(study, tmp / "w1t", workers=1)
+        finally:
+            if before is None:
+                del os.environ["LP_NUM_THREADS"]
+            else:
+                os.environ["LP_NUM_THREADS"] = before
+        figures.append(figure(GROUP, "  1 worker, one llvmpipe thread", one_t, "s"))
+        figures.append(figure(GROUP, "  speed-up: 2 workers against that worker", one_t / two, "x"))
         ray_s, _ = _timed_build(study, tmp / "ray", workers=2, ray="local")
         figures.append(figure(GROUP, f"{name}.toml, rules, Ray local (2 CPUs, with its start)", ray_s, "s"))
         figures.append(figure(GROUP, "Ray local / local pool (2 workers)", ray_s / two, "ratio"))
