@@ -10,13 +10,13 @@ from __future__ import annotations
 import datetime as dt
 from collections.abc import Sequence
 
-from sqlalchemy import func, or_, select
+from sqlalchemy import Connection, func, or_, select
 from sqlalchemy.orm import Session
 
 from core.study.db import Participant
 
 
-def fill_counts(session: Session, list_ids: Sequence[str], now: dt.datetime) -> dict[str, int]:
+def fill_counts(session: Session | Connection, list_ids: Sequence[str], now: dt.datetime) -> dict[str, int]:
     """Completed plus active-unexpired sessions per list (0 for lists nobody has yet)."""
     counted = or_(
         Participant.status == "completed",

@@ -18,6 +18,7 @@ from typing import Any
 from sqlalchemy import (
     BigInteger,
     Boolean,
+    Connection,
     DateTime,
     Engine,
     ForeignKey,
@@ -35,6 +36,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sess
 
 SCHEMA_VERSION = "1"
 APPEND_ONLY = ("responses", "events")
+READ_ONLY = "mentalist_read_only"  # an execution option: this transaction only reads
 
 
 class DatabaseError(Exception):
@@ -160,7 +162,8 @@ def _sqlite_pragmas(engine: Engine) -> None:
     def _begin(conn: Any) -> None:
         # IMMEDIATE takes the write lock at the start, so read-then-write transactions (the
         # least-filled count, then the insert) are serialised instead of failing at commit.
-        conn.exec_driver_sql("BEGIN IMMEDIATE")
+        # A read (Database.read) begins DEFERRED: in WAL mode it reads a snapshot beside the writer.
+        conn.exec_driver_sql("BEGIN" if conn.get_execution_options().get(READ_ONLY) else "BEGIN IMMEDIATE")
 
 
 _PG_APPEND_ONLY = """
@@ -224,6 +227,20 @@ class Database:
         """A session in one transaction, committed on leaving (rolled back on an exception)."""
         with self._lock, self.session.begin() as s:
             yield s
+
+    @contextlib.contextmanager
+    def begin(self) -> Iterator[Connection]:
+        """A Core connection in one write transaction, committed on leaving (rolled back on an exception)."""
+        with self._lock, self.engine.begin() as conn:
+            yield conn
+
+    @contextlib.contextmanager
+    def read(self) -> Iterator[Connection]:
+        """A Core connection in a transaction that only reads: on SQLite it neither queues nor locks."""
+        with self.engine.connect() as conn:
+            conn.execution_options(**{READ_ONLY: True})
+            with conn.begin():
+                yield conn
 
     @property
     def dialect(self) -> str:

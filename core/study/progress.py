@@ -8,14 +8,15 @@ from typing import Any
 
 from sqlalchemy import select
 
-from core.study.db import Participant, Presentation, utcnow
+from core.study import store
+from core.study.db import Participant, utcnow
 from core.study.flow import Study
 
 STATUSES = ("completed", "active", "dropped", "declined")
 
 
-def status_of(p: Participant, now: dt.datetime) -> str:
-    """completed | active | dropped (active, but expired) | declined."""
+def status_of(p: Any, now: dt.datetime) -> str:
+    """completed | active | dropped (active, but expired) | declined (``p``: a Participant or a row of one)."""
     if p.status == "active" and p.expires_at <= now:
         return "dropped"
     return p.status
@@ -61,28 +62,26 @@ def progress(study: Study, now: dt.datetime | None = None) -> dict[str, Any]:
 
 def participant_detail(study: Study, participant_id: str) -> dict[str, Any] | None:
     """A participant's list, order and, for each item served, its layout (sides, rows, attention checks)."""
-    with study.db.transaction() as s:
-        p = s.get(Participant, participant_id)
-        if p is None:
+    with study.db.read() as conn:  # a read: on SQLite it does not queue behind the writers
+        row = conn.execute(store.BY_ID, {"pid": participant_id}).first()
+        if row is None:
             return None
-        shown = {
-            x.position: json.loads(x.layout_json)
-            for x in s.scalars(select(Presentation).where(Presentation.participant_id == p.id))
-        }
-        items = []
-        for pos, it in enumerate(p.order):
-            lay = shown.get(pos)
-            if lay is not None:
-                for r in lay["rows"]:
-                    if r["id"].startswith("attention."):
-                        r["expected"] = study.ins.check(r["id"].removeprefix("attention.")).expected
-            items.append(it | {"index": pos, "layout": lay})
-        return {
-            "participant": p.id,
-            "list_id": p.list_id,
-            "seed": p.seed,
-            "status": status_of(p, utcnow()),
-            "stage": p.stage,
-            "position": p.position,
-            "items": items,
-        }
+        p = study.person(conn, row)
+        shown = {pos: json.loads(layout) for pos, layout in conn.execute(store.PRESENTATIONS, {"pid": p.id})}
+    items = []
+    for pos, it in enumerate(p.order):
+        lay = shown.get(pos)
+        if lay is not None:
+            for r in lay["rows"]:
+                if r["id"].startswith("attention."):
+                    r["expected"] = study.ins.check(r["id"].removeprefix("attention.")).expected
+        items.append(it | {"index": pos, "layout": lay})
+    return {
+        "participant": p.id,
+        "list_id": p.list_id,
+        "seed": p.seed,
+        "status": status_of(row, utcnow()),
+        "stage": p.stage,
+        "position": p.position,
+        "items": items,
+    }
