@@ -1,16 +1,26 @@
 """Study server benchmark: concurrent bots on loopback, SQLite and PostgreSQL.
 
 A real ``mentalist study serve`` (uvicorn, one process) on a real stimulus set; 50 bots at once
-walk the whole path. Two runs per database:
+walk the whole path (start, consent, instructions, 4 items, debrief; before each item a bot also
+asks the researcher API for the item's layout, as it must to answer the attention checks). Two
+runs per database:
 
-- *paced*: each bot waits about THINK s before each step (a fast participant; real ones take
-  tens of seconds per video), so 50 bots offer a load the server can serve. Figure: the p95
-  latency of a response submission, from sending the answers to the acknowledgement (which
-  comes after the commit), target < 100 ms.
-- *flat out*: no waiting, 50 requests always in flight. Figures: throughput (submissions/s and
-  requests/s over the whole path); latency there is queueing (50 / throughput), shown untargeted.
+- *paced*: participants as they come to a live study, only faster. The first 50 bots start at
+  seeded moments spread over RAMP s; each waits before each step a time drawn from an
+  exponential distribution of mean THINK s (a very fast participant: real ones take tens of
+  seconds per video), so steps come at independent moments, not in waves; a bot that finishes
+  is replaced at once by the next one, 2 x 50 bots in all. Figure: the p95 (and median) latency
+  of a response submission, from sending the answers to the acknowledgement (which comes after
+  the commit), over the submissions sent while all 50 bots were in flight (the ramp and the
+  tail, with fewer, are left out), target < 100 ms; beside it the number of those submissions
+  and the load they came with (requests/s over that window).
+- *flat out*: no waiting, 50 requests always in flight: a burst that never ends. Figures:
+  throughput (submissions/s and requests/s over the whole path) and the submission latency
+  there, which is queueing (about 50 / requests/s), shown untargeted; and the server's CPU time
+  per request (user + system, from /proc), whatever else the machine is doing.
 
-The bots run in this process, so on a small machine they share its cores with the server.
+The bots run in this process, so on a small machine they share its cores with the server (and
+with PostgreSQL). The machine's load average is printed with each database's figures.
 """
 
 from __future__ import annotations
@@ -27,10 +37,12 @@ import httpx
 
 from bench.run import Figure, figure
 from bench.study_support import Server, build_set, new_database, postgres_server
-from core.study.simulate import BotConfig, simulate
+from core.study.simulate import BotConfig, BotResult, simulate
 
 CONCURRENCY = 50
-THINK = 1.0  # s, mean wait of a paced bot before each step
+THINK = 1.0  # s, mean wait of a paced bot before each step (exponential)
+RAMP = 5.0  # s over which the paced run's first CONCURRENCY bots arrive
+PACED = 2 * CONCURRENCY  # bots in the paced run
 
 
 def _set_dir() -> Path:
@@ -47,13 +59,12 @@ def _set_dir() -> Path:
     return root
 
 
-def _run(server: Server, participants: int, think: float) -> tuple[list[float], int, int, float]:
-    """Latencies (ms) of every submission, bots completed, requests sent and the run's wall time."""
-    requests = 0
+def _run(server: Server, participants: int, think: float) -> tuple[list[BotResult], list[float], float]:
+    """Every bot's result, when each request was sent (perf_counter) and the run's wall time (paced when ``think``)."""
+    sent: list[float] = []
 
     async def count(request: httpx.Request) -> None:
-        nonlocal requests
-        requests += 1
+        sent.append(time.perf_counter())
 
     async def go() -> tuple[list, float]:
         limits = httpx.Limits(max_connections=CONCURRENCY * 2, max_keepalive_connections=CONCURRENCY * 2)
@@ -61,12 +72,30 @@ def _run(server: Server, participants: int, think: float) -> tuple[list[float], 
         async with httpx.AsyncClient(base_url=server.url, timeout=60, limits=limits, event_hooks=hooks) as client:
             t0 = time.perf_counter()
             config = BotConfig(seed=int(think * 10), researcher_token=server.token, think=think)
+            if think:
+                config.pacing, config.ramp = "exponential", RAMP
             results = await simulate(client, participants, config, CONCURRENCY)
             return results, time.perf_counter() - t0
 
     results, wall = asyncio.run(go())
-    latencies = sorted(x for r in results for x in r.submit_latencies_ms)
-    return latencies, sum(1 for r in results if r.completion_code), requests, wall
+    return results, sent, wall
+
+
+def full_windows(results: list[BotResult], concurrency: int) -> list[tuple[float, float]]:
+    """The intervals (perf_counter times) during which ``concurrency`` bots were in flight at once."""
+    moves = sorted([(r.started, 1) for r in results] + [(r.finished, -1) for r in results], key=lambda m: (m[0], m[1]))
+    windows, level, since = [], 0, 0.0
+    for at, step in moves:
+        if level == concurrency and step < 0:
+            windows.append((since, at))
+        level += step
+        if level == concurrency:
+            since = at
+    return windows
+
+
+def _within(at: float, windows: list[tuple[float, float]]) -> bool:
+    return any(a <= at < b for a, b in windows)
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -82,14 +111,28 @@ def _p95(values: list[float]) -> float:
 def _figures(set_dir: Path, db_url: str, label: str, participants: int) -> list[Figure]:
     g = "study"
     with Server(set_dir, db_url, secrets.token_urlsafe(12)) as server:
-        paced, done_paced, _, _ = _run(server, CONCURRENCY, THINK)
+        paced_results, paced_sent, _ = _run(server, PACED, THINK)
         cpu0 = _cpu_seconds(server.proc.pid)
-        flat, done_flat, requests, wall = _run(server, participants, 0.0)
+        flat_results, flat_sent, wall = _run(server, participants, 0.0)
         cpu = _cpu_seconds(server.proc.pid) - cpu0
+    windows = full_windows(paced_results, CONCURRENCY)
+    window_s = sum(b - a for a, b in windows) or float("nan")
+    paced = sorted(
+        ms
+        for r in paced_results
+        for at, ms in zip(r.submit_sent, r.submit_latencies_ms, strict=True)
+        if _within(at, windows)
+    ) or [float("nan")]
+    load = sum(_within(at, windows) for at in paced_sent) / window_s
+    flat = sorted(x for r in flat_results for x in r.submit_latencies_ms)
+    requests = len(flat_sent)
+    done = sum(1 for r in [*paced_results, *flat_results] if r.completion_code)
     return [
-        figure(g, f"{label}: bots completed", done_paced + done_flat, "bots", f">= {CONCURRENCY + participants}"),
+        figure(g, f"{label}: bots completed", done, "bots", f">= {PACED + participants}"),
         figure(g, f"{label}: paced, submission latency median", statistics.median(paced), "ms"),
         figure(g, f"{label}: paced, submission latency p95", _p95(paced), "ms", "< 100"),
+        figure(g, f"{label}: paced, submissions with 50 bots in flight", len(paced), "subm"),
+        figure(g, f"{label}: paced, requests/s with 50 bots in flight", load, "1/s"),
         figure(g, f"{label}: flat out, submissions/s", len(flat) / wall, "1/s"),
         figure(g, f"{label}: flat out, requests/s (whole path)", requests / wall, "1/s"),
         figure(g, f"{label}: flat out, submission latency p95", _p95(flat), "ms"),

@@ -58,7 +58,8 @@ def create_app(study: Study, researcher_token: str, max_body: int = 64 * 1024) -
             {"detail": "the database is unavailable; retry"}, status_code=503, headers={"Retry-After": "1"}
         )
 
-    def researcher(authorization: Annotated[str | None, Header()] = None) -> None:
+    async def researcher(authorization: Annotated[str | None, Header()] = None) -> None:
+        # async: a comparison needs no worker thread (a sync dependency would take one more hop)
         scheme, _, given = (authorization or "").partition(" ")
         if scheme.lower() != "bearer" or not secrets.compare_digest(given.encode(), researcher_token.encode()):
             raise StudyError(401, "researcher data needs Authorization: Bearer TOKEN (printed when the server starts)")

@@ -80,6 +80,7 @@ class Study:
         )
         self.expire = dt.timedelta(minutes=instruments.expire_minutes)
         self.orders = store.Orders()
+        self.presentations = store.Presentations()
 
     def _touch(self, p: Person, now: dt.datetime, force: bool = True) -> None:
         if not force and now - p.last_seen_at < TOUCH_EVERY:
@@ -109,7 +110,7 @@ class Study:
         """A new participant on the least-filled list, or the same one again for the same external id."""
         token, now = secrets.token_urlsafe(24), self.clock()
         key = f"{prolific_pid}\x1f{study_id or ''}" if prolific_pid else None
-        with store.write(self.db) as tx:
+        with store.write(self.db, self.presentations) as tx:
             self.db.lock_assignment(tx.conn)
             row = tx.conn.execute(BY_EXTERNAL_KEY, {"key": key}).first() if key else None
             if row is not None:
@@ -153,14 +154,14 @@ class Study:
     def state(self, token: str) -> dict[str, Any]:
         """Where the participant is: what a reload shows (the server's state, never the page's)."""
         now = self.clock()
-        with store.write(self.db) as tx:
+        with store.write(self.db, self.presentations) as tx:
             p = self._participant(tx, token)
             self._touch(p, now, force=False)
             return self._state(tx, p, token, now)
 
     def consent(self, token: str, agree: bool) -> dict[str, Any]:
         now = self.clock()
-        with store.write(self.db) as tx:
+        with store.write(self.db, self.presentations) as tx:
             p = self._participant(tx, token)
             self._touch(p, now)
             if p.stage == "consent":
@@ -173,7 +174,7 @@ class Study:
 
     def instructions_done(self, token: str) -> dict[str, Any]:
         now = self.clock()
-        with store.write(self.db) as tx:
+        with store.write(self.db, self.presentations) as tx:
             p = self._participant(tx, token)
             self._touch(p, now)
             done = p.stage == "instructions"
@@ -190,13 +191,13 @@ class Study:
         """
         now = self.clock()
         try:
-            with store.write(self.db) as tx:
+            with store.write(self.db, self.presentations) as tx:
                 p = self._participant(tx, token)
                 if position < p.position:
                     return {"accepted": {"position": position, "duplicate": True}, **self._state(tx, p, token, now)}
                 if p.stage != "item" or position > p.position:
                     raise StudyError(409, f"item {position} is not the current one; fetch the state and go on")
-                shown = store.presentation(tx.conn, p.id, position)
+                shown = self.presentations.get(tx.conn, p.id, position)
                 if shown is None:
                     raise StudyError(409, f"item {position} was not shown yet; fetch the state first")
                 try:
@@ -219,7 +220,7 @@ class Study:
     def debrief(self, token: str, comments: str = "") -> dict[str, Any]:
         """Finish: the attention result, a completion code, status completed."""
         now = self.clock()
-        with store.write(self.db) as tx:
+        with store.write(self.db, self.presentations) as tx:
             p = self._participant(tx, token)
             if p.stage == "debrief":
                 passed = store.attention_checks(tx.conn, p.id)
@@ -236,7 +237,7 @@ class Study:
         """A client-side happening (a video that failed to load, a stall): appended to the log."""
         if kind not in EVENT_KINDS:
             raise StudyError(422, f"kind must be one of {', '.join(EVENT_KINDS)}")
-        with store.write(self.db) as tx:
+        with store.write(self.db, self.presentations) as tx:
             p = self._find(tx.conn, token, lock=False)
             if (tx.conn.execute(store.EVENT_COUNT, {"pid": p.id}).scalar() or 0) >= MAX_EVENTS:
                 raise StudyError(429, "too many events for this session")
@@ -294,14 +295,14 @@ class Study:
         ``new_item``: the position was reached in this transaction, so nothing was shown there yet.
         """
         pos = p.position
-        shown = None if new_item else store.presentation(tx.conn, p.id, pos)
+        shown = None if new_item else self.presentations.get(tx.conn, p.id, pos)
         if shown is None:
-            lay = self.layout(p, pos)
-            row = {"participant_id": p.id, "position": pos, "shown_at": now, "layout_json": json.dumps(lay)}
+            shown = now, self.layout(p, pos)
+            row = {"participant_id": p.id, "position": pos, "shown_at": now, "layout_json": json.dumps(shown[1])}
             tx.conn.execute(store.INSERT_PRESENTATION, row)
             tx.event("item_shown", p.id, position=pos)
-        else:
-            lay = json.loads(shown[1])
+        tx.shown[(p.id, pos)] = shown
+        lay = shown[1]
         ist = self.ins.ist
         base = f"/api/p/{token}/media/{pos}"
         return {

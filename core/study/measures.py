@@ -7,7 +7,7 @@ import json
 from typing import Any
 
 from core.study.instruments import Instruments
-from core.study.store import Person
+from core.study.store import Person, Shown
 
 
 class InvalidAnswer(Exception):
@@ -18,12 +18,12 @@ def measure_rows(
     ins: Instruments,
     p: Person,
     position: int,
-    shown: tuple[dt.datetime, str],
+    shown: Shown,
     a: dict[str, Any],
     now: dt.datetime,
 ) -> list[dict[str, Any]]:
-    """The rows of the answer ``a`` to the item at ``position``, shown at ``shown`` = (time, layout JSON)."""
-    item, (shown_at, layout) = p.order[position], (shown[0], json.loads(shown[1]))
+    """The rows of the answer ``a`` to the item at ``position``, shown at ``shown`` = (time, layout)."""
+    item, (shown_at, layout) = p.order[position], shown
     common = {
         "participant_id": p.id,
         "list_id": p.list_id,
@@ -74,9 +74,7 @@ def measure_rows(
             rows.append(row(r["id"], mark, {"expected": expected, "passed": mark == expected, "shown": index}))
         else:
             value = ins.points + 1 - mark if r["reversed"] else mark
-            rows.append(
-                row(f"godspeed.{r['id']}", value, {"shown": index, "reversed": r["reversed"], "raw": mark})
-            )
+            rows.append(row(f"godspeed.{r['id']}", value, {"shown": index, "reversed": r["reversed"], "raw": mark}))
     if len(a["why"]) > ins.why_max_chars:
         raise InvalidAnswer(f"why: at most {ins.why_max_chars} characters")
     rows.append(row("why", a["why"]))

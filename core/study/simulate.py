@@ -16,7 +16,7 @@ import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 if TYPE_CHECKING:
     import httpx  # imported where used: httpx pulls in rich (its CLI), and core stays headless
@@ -45,6 +45,10 @@ class BotConfig:
     researcher_token: str = ""
     patience: float = 60.0  # seconds a bot keeps retrying an unreachable server
     think: float = 0.0  # mean seconds a bot waits before each step (0: as fast as the server answers)
+    # How the waits are drawn: "uniform" (0.5 to 1.5 x think), or "exponential" (mean think: the
+    # moments a step comes are then independent, as a crowd's arrivals are, rather than in step).
+    pacing: Literal["uniform", "exponential"] = "uniform"
+    ramp: float = 0.0  # the first `concurrency` bots start at seeded times spread over this many seconds
     on_accepted: Callable[[dict[str, Any]], None] | None = None  # one call per response the server acknowledged
 
 
@@ -55,6 +59,9 @@ class BotResult:
     list_id: str = ""
     completion_code: str | None = None
     submit_latencies_ms: list[float] = field(default_factory=list)
+    submit_sent: list[float] = field(default_factory=list)  # time.perf_counter() each submission was sent at
+    started: float = 0.0  # time.perf_counter() of the first request, and of the completion code
+    finished: float = 0.0
     retries: int = 0
     accepted: list[int] = field(default_factory=list)
 
@@ -96,6 +103,7 @@ class Bot:
     async def run(self) -> BotResult:
         """Walk the path from the study link to the completion code."""
         cfg = self.config
+        self.result.started = time.perf_counter()
         started = await self._json(
             "POST", "/api/sessions", {"PROLIFIC_PID": f"bot-{cfg.seed}-{self.index}", "STUDY_ID": "simulate"}
         )
@@ -105,7 +113,7 @@ class Bot:
         think = random.Random(f"{cfg.seed}:{self.index}:think")
         while st["stage"] not in ("complete", "declined"):
             if cfg.think:
-                await asyncio.sleep(cfg.think * (0.5 + think.random()))
+                await asyncio.sleep(self._pause(think))
             stage = st["stage"]
             if stage == "consent":
                 st = await self._json("POST", f"{p}/consent", {"agree": True})
@@ -118,7 +126,15 @@ class Bot:
             else:
                 raise BotError(f"bot {self.index}: unknown stage {stage!r}")
         self.result.completion_code = st.get("completion_code")
+        self.result.finished = time.perf_counter()
         return self.result
+
+    def _pause(self, rng: random.Random) -> float:
+        """Seconds to wait before the next step: mean ``think``, drawn as ``pacing`` says."""
+        cfg = self.config
+        if cfg.pacing == "exponential":
+            return rng.expovariate(1 / cfg.think)
+        return cfg.think * (0.5 + rng.random())
 
     async def _item(self, st: dict[str, Any]) -> dict[str, Any]:
         import httpx
@@ -146,6 +162,7 @@ class Bot:
             raise BotError(f"bot {self.index}: item {pos} -> {r.status_code} {r.text[:200]}")
         body = r.json()
         self.result.submit_latencies_ms.append(latency)
+        self.result.submit_sent.append(t0)
         if pos not in self.result.accepted:
             self.result.accepted.append(pos)
             if self.config.on_accepted:
@@ -187,11 +204,17 @@ class Bot:
 async def simulate(
     client: httpx.AsyncClient, participants: int, config: BotConfig, concurrency: int = 50
 ) -> list[BotResult]:
-    """Run ``participants`` bots, at most ``concurrency`` at a time, on one client."""
+    """Run ``participants`` bots, at most ``concurrency`` at a time, on one client.
+
+    With ``config.ramp``, the first ``concurrency`` bots each hold their place until a seeded
+    moment within the ramp; the bots after them start as places free up.
+    """
     gate = asyncio.Semaphore(concurrency)
 
     async def one(i: int) -> BotResult:
         async with gate:
+            if config.ramp and i < concurrency:
+                await asyncio.sleep(config.ramp * random.Random(f"{config.seed}:{i}:arrival").random())
             return await Bot(client, i, config).run()
 
     return list(await asyncio.gather(*(one(i) for i in range(participants))))

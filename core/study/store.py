@@ -96,19 +96,50 @@ class Orders:
         if found is None:
             order_json, attention_json = conn.execute(IMMUTABLE, {"pid": participant_id}).one()
             found = json.loads(order_json), json.loads(attention_json)
-            if len(self._cache) >= self.limit:
-                self._cache.clear()  # a bound, not an LRU: a refill costs one SELECT per participant
-            self._cache[participant_id] = found
+            _bounded(self._cache, self.limit)[participant_id] = found
         return found
+
+
+Shown = tuple[dt.datetime, dict[str, Any]]  # when an item was first shown, and its layout
+
+
+class Presentations:
+    """Per process: the presentations known to be committed, parsed (never mutated).
+
+    A presentation is written once, the first time its item is shown, and never changed or
+    deleted; one found here is the stored one. Only committed ones enter (:meth:`Tx.shown`).
+    """
+
+    def __init__(self, limit: int = 20000) -> None:
+        self.limit = limit
+        self._cache: dict[tuple[str, int], Shown] = {}
+
+    def get(self, conn: Connection, participant_id: str, position: int) -> Shown | None:
+        """The item's presentation to the participant, or None when it was not shown yet."""
+        found = self._cache.get((participant_id, position))
+        if found is None:
+            row = conn.execute(PRESENTATION, {"pid": participant_id, "pos": position}).first()
+            found = None if row is None else (row[0], json.loads(row[1]))
+        return found
+
+    def add(self, committed: dict[tuple[str, int], Shown]) -> None:
+        _bounded(self._cache, self.limit).update(committed)
+
+
+def _bounded(cache: dict, limit: int) -> dict:
+    if len(cache) >= limit:
+        cache.clear()  # a bound, not an LRU: a refill costs one SELECT per entry
+    return cache
 
 
 class Tx:
     """One write transaction: its connection, the events to append and the participant to save."""
 
-    __slots__ = ("conn", "events", "person")
+    __slots__ = ("conn", "events", "person", "shown")
 
     def __init__(self, conn: Connection) -> None:
         self.conn, self.events, self.person = conn, [], None
+        self.shown: dict[tuple[str, int], Shown] = {}  # presentations read or written: cached after the commit
 
     def event(self, kind: str, participant_id: str | None, **payload: Any) -> None:
         """Append an event to the log (inserted with the others at the end of the transaction)."""
@@ -132,18 +163,17 @@ class Tx:
 
 
 @contextlib.contextmanager
-def write(db: Database) -> Iterator[Tx]:
-    """A write transaction: the participant's changes and the events are written before the commit."""
+def write(db: Database, presentations: Presentations | None = None) -> Iterator[Tx]:
+    """A write transaction: the participant's changes and the events are written before the commit.
+
+    After the commit (only then), the presentations it read or wrote go to ``presentations``.
+    """
     with db.begin() as conn:
         tx = Tx(conn)
         yield tx
         tx.save()
-
-
-def presentation(conn: Connection, participant_id: str, position: int) -> tuple[dt.datetime, str] | None:
-    """When the item at ``position`` was first shown to the participant, and its layout (JSON)."""
-    row = conn.execute(PRESENTATION, {"pid": participant_id, "pos": position}).first()
-    return None if row is None else (row[0], row[1])
+    if presentations is not None and tx.shown:
+        presentations.add(tx.shown)
 
 
 def attention_checks(conn: Any, participant_id: str) -> list[bool]:
