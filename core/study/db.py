@@ -205,7 +205,11 @@ class Database:
             if parsed.get_backend_name() == "sqlite":
                 kwargs["connect_args"] = {"check_same_thread": False, "timeout": 30}
             else:
-                kwargs |= {"pool_size": pool_size, "max_overflow": 2 * pool_size, "pool_pre_ping": True}
+                # No pool_pre_ping: it costs a round trip on every request. A pooled connection
+                # the server dropped fails its first statement with an OperationalError: the
+                # pool is invalidated and the request answered 503 (web/app.py), which the page
+                # and the bots retry.
+                kwargs |= {"pool_size": pool_size, "max_overflow": 2 * pool_size}
             self.engine = create_engine(self.url, **kwargs)
         except (ArgumentError, NoSuchModuleError, ValueError) as exc:
             raise DatabaseError(f"--db {url!r}: not a database URL SQLAlchemy knows ({exc})") from None

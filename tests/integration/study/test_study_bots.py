@@ -7,8 +7,9 @@ from collections import Counter
 import httpx
 from sqlalchemy import select
 
+from bench.study import full_windows
 from core.study.db import Participant, Response
-from core.study.simulate import WHY_ANSWERS, BotConfig, simulate
+from core.study.simulate import WHY_ANSWERS, BotConfig, BotResult, simulate
 
 from .conftest import TOKEN
 
@@ -39,3 +40,25 @@ async def test_bots_complete_a_study_with_balanced_lists_and_every_answer_stored
     for a in accepted:
         r = by_key[(a["participant"], a["position"] - 1)]
         assert (r.task, r.condition, r.view, r.item) == (a["task"], a["condition"], a["view"], a["item"])
+
+
+async def test_paced_bots_arrive_spread_out_and_the_bench_finds_when_all_were_in_flight(app):
+    config = BotConfig(seed=4, researcher_token=TOKEN, think=0.02, pacing="exponential", ramp=0.5)
+    async with client(app) as c:
+        results = await simulate(c, 8, config, concurrency=4)
+    assert all(r.completion_code and len(r.submit_sent) == 4 for r in results)
+    first = sorted(r.started for r in results[:4])
+    assert first[-1] - first[0] > 0.1  # seeded arrivals over the ramp, not one instant
+    windows = full_windows(results, 4)
+    assert windows and all(first[-1] <= a < b <= max(r.finished for r in results) for a, b in windows)
+    for a, b in windows:  # inside a window, every bot in flight at its start is still running
+        assert sum(r.started <= a and r.finished >= b for r in results) == 4
+
+
+def test_full_windows_are_the_intervals_with_every_bot_in_flight():
+    def bot(started: float, finished: float) -> BotResult:
+        return BotResult(0, started=started, finished=finished)
+
+    bots = [bot(0, 5), bot(1, 3), bot(3, 6), bot(2, 4)]  # 3 at once from 2 to 3, and from 3 to 4
+    assert full_windows(bots, 3) == [(2, 3), (3, 4)]
+    assert full_windows(bots, 4) == []

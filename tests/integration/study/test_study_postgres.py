@@ -6,6 +6,7 @@ import asyncio
 from collections import Counter
 
 import httpx
+import psycopg
 import pytest
 from sqlalchemy import select, text
 from sqlalchemy.exc import DatabaseError as SQLDatabaseError
@@ -76,3 +77,24 @@ def test_responses_and_events_are_append_only_on_postgresql(pg_study):
     for statement in ("UPDATE events SET kind = 'x'", "DELETE FROM events", "UPDATE responses SET value = 'y'"):
         with pytest.raises(SQLDatabaseError, match="append-only"), pg_study.db.engine.begin() as conn:
             conn.execute(text(statement))
+
+
+async def test_connections_the_server_dropped_cost_a_retry_never_a_500(pg_study):
+    # The pool does not ping before each use: a dropped connection fails once (503), then reconnects.
+    app = create_app(pg_study, TOKEN)
+    statuses: list[int] = []
+
+    async def record(response: httpx.Response) -> None:
+        statuses.append(response.status_code)
+
+    transport, hooks = httpx.ASGITransport(app=app), {"response": [record]}
+    async with httpx.AsyncClient(transport=transport, base_url="http://study", event_hooks=hooks) as c:
+        await simulate(c, 4, BotConfig(seed=5, researcher_token=TOKEN), concurrency=4)  # the pool holds connections
+        with psycopg.connect(pg_study.db.url.replace("postgresql+psycopg://", "postgresql://"), autocommit=True) as k:
+            k.execute(
+                "SELECT pg_terminate_backend(pid) FROM pg_stat_activity "
+                "WHERE datname = current_database() AND pid <> pg_backend_pid()"
+            )
+        results = await simulate(c, 4, BotConfig(seed=6, researcher_token=TOKEN), concurrency=4)
+    assert all(r.completion_code for r in results)
+    assert 503 in statuses and not any(s >= 500 and s != 503 for s in statuses)
