@@ -13,6 +13,9 @@ from core.study.db import Participant, utcnow
 from core.study.flow import Study
 
 STATUSES = ("completed", "active", "dropped", "declined")
+_P = Participant.__table__
+PROGRESS_COLUMNS = (_P.c.id, _P.c.list_id, _P.c.status, _P.c.expires_at, _P.c.stage, _P.c.position, _P.c.started_at)
+PROGRESS_COLUMNS += (_P.c.last_seen_at, _P.c.attention_total, _P.c.attention_correct, _P.c.attention_passed)
 
 
 def status_of(p: Any, now: dt.datetime) -> str:
@@ -30,8 +33,8 @@ def progress(study: Study, now: dt.datetime | None = None) -> dict[str, Any]:
         for lid in study.sset.list_ids
     }
     participants = []
-    with study.db.transaction() as s:
-        for p in s.scalars(select(Participant).order_by(Participant.started_at)):
+    with study.db.read() as conn:  # a read: on SQLite it does not hold up the participants' writes
+        for p in conn.execute(select(*PROGRESS_COLUMNS).order_by(Participant.started_at)):
             st = status_of(p, now)
             row = lists.setdefault(p.list_id, dict.fromkeys((*STATUSES, "excluded"), 0) | {"items": 0})
             row[st] += 1
