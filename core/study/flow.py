@@ -10,6 +10,7 @@ The statements are SQLAlchemy Core (``core.study.store``): a request is a handfu
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import hashlib
 import json
 import secrets
@@ -110,7 +111,7 @@ class Study:
         """A new participant on the least-filled list, or the same one again for the same external id."""
         token, now = secrets.token_urlsafe(24), self.clock()
         key = f"{prolific_pid}\x1f{study_id or ''}" if prolific_pid else None
-        with store.write(self.db, self.presentations) as tx:
+        with store.write(self.db) as tx:
             self.db.lock_assignment(tx.conn)
             row = tx.conn.execute(BY_EXTERNAL_KEY, {"key": key}).first() if key else None
             if row is not None:
@@ -148,20 +149,21 @@ class Study:
                     },
                 )
                 p = tx.person = Person((pid, list_id, seed, "consent", 0, "active", now, None), order, attention)
+                tx.on_commit.append(functools.partial(self.orders.add, pid, (order, attention)))
                 tx.event("assigned", p.id, list_id=list_id, seed=seed, fill=counts)
             return token, self._state(tx, p, token, now)
 
     def state(self, token: str) -> dict[str, Any]:
         """Where the participant is: what a reload shows (the server's state, never the page's)."""
         now = self.clock()
-        with store.write(self.db, self.presentations) as tx:
+        with store.write(self.db) as tx:
             p = self._participant(tx, token)
             self._touch(p, now, force=False)
             return self._state(tx, p, token, now)
 
     def consent(self, token: str, agree: bool) -> dict[str, Any]:
         now = self.clock()
-        with store.write(self.db, self.presentations) as tx:
+        with store.write(self.db) as tx:
             p = self._participant(tx, token)
             self._touch(p, now)
             if p.stage == "consent":
@@ -174,7 +176,7 @@ class Study:
 
     def instructions_done(self, token: str) -> dict[str, Any]:
         now = self.clock()
-        with store.write(self.db, self.presentations) as tx:
+        with store.write(self.db) as tx:
             p = self._participant(tx, token)
             self._touch(p, now)
             done = p.stage == "instructions"
@@ -191,7 +193,7 @@ class Study:
         """
         now = self.clock()
         try:
-            with store.write(self.db, self.presentations) as tx:
+            with store.write(self.db) as tx:
                 p = self._participant(tx, token)
                 if position < p.position:
                     return {"accepted": {"position": position, "duplicate": True}, **self._state(tx, p, token, now)}
@@ -220,7 +222,7 @@ class Study:
     def debrief(self, token: str, comments: str = "") -> dict[str, Any]:
         """Finish: the attention result, a completion code, status completed."""
         now = self.clock()
-        with store.write(self.db, self.presentations) as tx:
+        with store.write(self.db) as tx:
             p = self._participant(tx, token)
             if p.stage == "debrief":
                 passed = store.attention_checks(tx.conn, p.id)
@@ -237,7 +239,7 @@ class Study:
         """A client-side happening (a video that failed to load, a stall): appended to the log."""
         if kind not in EVENT_KINDS:
             raise StudyError(422, f"kind must be one of {', '.join(EVENT_KINDS)}")
-        with store.write(self.db, self.presentations) as tx:
+        with store.write(self.db) as tx:
             p = self._find(tx.conn, token, lock=False)
             if (tx.conn.execute(store.EVENT_COUNT, {"pid": p.id}).scalar() or 0) >= MAX_EVENTS:
                 raise StudyError(429, "too many events for this session")
@@ -301,7 +303,7 @@ class Study:
             row = {"participant_id": p.id, "position": pos, "shown_at": now, "layout_json": json.dumps(shown[1])}
             tx.conn.execute(store.INSERT_PRESENTATION, row)
             tx.event("item_shown", p.id, position=pos)
-        tx.shown[(p.id, pos)] = shown
+        tx.on_commit.append(functools.partial(self.presentations.add, p.id, pos, shown))
         lay = shown[1]
         ist = self.ins.ist
         base = f"/api/p/{token}/media/{pos}"

@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from sqlalchemy import Connection, bindparam, func, select, update
@@ -96,8 +96,11 @@ class Orders:
         if found is None:
             order_json, attention_json = conn.execute(IMMUTABLE, {"pid": participant_id}).one()
             found = json.loads(order_json), json.loads(attention_json)
-            _bounded(self._cache, self.limit)[participant_id] = found
+            self.add(participant_id, found)
         return found
+
+    def add(self, participant_id: str, immutable: tuple[list[dict[str, Any]], list[int]]) -> None:
+        _bounded(self._cache, self.limit)[participant_id] = immutable
 
 
 Shown = tuple[dt.datetime, dict[str, Any]]  # when an item was first shown, and its layout
@@ -107,7 +110,7 @@ class Presentations:
     """Per process: the presentations known to be committed, parsed (never mutated).
 
     A presentation is written once, the first time its item is shown, and never changed or
-    deleted; one found here is the stored one. Only committed ones enter (:meth:`Tx.shown`).
+    deleted; one found here is the stored one. Only committed ones enter (:attr:`Tx.on_commit`).
     """
 
     def __init__(self, limit: int = 20000) -> None:
@@ -122,8 +125,8 @@ class Presentations:
             found = None if row is None else (row[0], json.loads(row[1]))
         return found
 
-    def add(self, committed: dict[tuple[str, int], Shown]) -> None:
-        _bounded(self._cache, self.limit).update(committed)
+    def add(self, participant_id: str, position: int, shown: Shown) -> None:
+        _bounded(self._cache, self.limit)[(participant_id, position)] = shown
 
 
 def _bounded(cache: dict, limit: int) -> dict:
@@ -135,11 +138,11 @@ def _bounded(cache: dict, limit: int) -> dict:
 class Tx:
     """One write transaction: its connection, the events to append and the participant to save."""
 
-    __slots__ = ("conn", "events", "person", "shown")
+    __slots__ = ("conn", "events", "on_commit", "person")
 
     def __init__(self, conn: Connection) -> None:
         self.conn, self.events, self.person = conn, [], None
-        self.shown: dict[tuple[str, int], Shown] = {}  # presentations read or written: cached after the commit
+        self.on_commit: list[Callable[[], None]] = []  # run once the commit succeeded (caches' updates)
 
     def event(self, kind: str, participant_id: str | None, **payload: Any) -> None:
         """Append an event to the log (inserted with the others at the end of the transaction)."""
@@ -163,17 +166,17 @@ class Tx:
 
 
 @contextlib.contextmanager
-def write(db: Database, presentations: Presentations | None = None) -> Iterator[Tx]:
+def write(db: Database) -> Iterator[Tx]:
     """A write transaction: the participant's changes and the events are written before the commit.
 
-    After the commit (only then), the presentations it read or wrote go to ``presentations``.
+    After the commit, and only then, the transaction's ``on_commit`` calls run.
     """
     with db.begin() as conn:
         tx = Tx(conn)
         yield tx
         tx.save()
-    if presentations is not None and tx.shown:
-        presentations.add(tx.shown)
+    for call in tx.on_commit:
+        call()
 
 
 def attention_checks(conn: Any, participant_id: str) -> list[bool]:

@@ -61,8 +61,12 @@ def test_reads_answer_while_another_process_holds_the_write_lock(study, db_url):
 
 def test_a_presentation_is_cached_only_once_committed(study):
     cache = store.Presentations()
-    with pytest.raises(RuntimeError), store.write(study.db, cache) as tx:
-        tx.shown[("nobody", 0)] = (utcnow(), {"side": "mentalistic_left"})
+    with pytest.raises(RuntimeError), store.write(study.db) as tx:
+        tx.on_commit.append(lambda: cache.add("nobody", 0, (utcnow(), {"side": "mentalistic_left"})))
         raise RuntimeError("rolled back")
     with study.db.read() as conn:
         assert cache.get(conn, "nobody", 0) is None
+    with store.write(study.db) as tx:
+        tx.on_commit.append(lambda: cache.add("nobody", 0, (utcnow(), {"side": "mentalistic_left"})))
+    with study.db.read() as conn:
+        assert cache.get(conn, "nobody", 0)[1] == {"side": "mentalistic_left"}
