@@ -74,7 +74,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
     print(f"study {study.sset.name!r}: {len(study.sset.list_ids)} lists, database {study.db.engine.url!r}")
     print(f"participants: {base}/  (Prolific: {base}/?PROLIFIC_PID={{{{%PROLIFIC_PID%}}}}&STUDY_ID=...&SESSION_ID=...)")
     print(f"researcher:   {base}/researcher/   token: {token}", flush=True)
-    uvicorn.run(create_app(study, token), host=args.host, port=args.port, log_level="warning", access_log=False)
+    # uvicorn picks httptools and uvloop (dependencies) by itself; no Server header: nothing to say who serves.
+    uvicorn.run(
+        create_app(study, token),
+        host=args.host,
+        port=args.port,
+        log_level="warning",
+        access_log=False,
+        server_header=False,
+    )
     study.db.close()
     return 0
 
