@@ -18,7 +18,7 @@ import uuid
 from collections.abc import Callable
 from typing import Any
 
-from sqlalchemy import Connection, bindparam, select
+from sqlalchemy import Connection
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -33,7 +33,6 @@ from core.study.store import Person, Tx
 EVENT_KINDS = ("video_error", "video_retry", "video_stalled", "page_hidden", "page_visible", "seek_blocked")
 TOUCH_EVERY = dt.timedelta(seconds=10)
 MAX_EVENTS = 2000  # per participant: the log stays bounded whatever a client sends
-BY_EXTERNAL_KEY = select(*store.BY_TOKEN.selected_columns).where(Participant.external_key == bindparam("key"))
 
 
 class StudyError(Exception):
@@ -113,7 +112,7 @@ class Study:
         key = f"{prolific_pid}\x1f{study_id or ''}" if prolific_pid else None
         with store.write(self.db) as tx:
             self.db.lock_assignment(tx.conn)
-            row = tx.conn.execute(BY_EXTERNAL_KEY, {"key": key}).first() if key else None
+            row = tx.conn.execute(store.BY_EXTERNAL_KEY, {"key": key}).first() if key else None
             if row is not None:
                 p = tx.person = self.person(tx.conn, row)
                 p.set(token_hash=token_hash(token))  # the old token stops working: one live tab per person

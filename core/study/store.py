@@ -34,6 +34,7 @@ BY_TOKEN = select(*_PATH_COLUMNS).where(P.c.token_hash == bindparam("token_hash"
 # FOR UPDATE on PostgreSQL (one request at a time per participant); SQLite renders nothing: it has
 # one writer, and every write transaction begins IMMEDIATE.
 BY_TOKEN_LOCKED = BY_TOKEN.with_for_update()
+BY_EXTERNAL_KEY = select(*_PATH_COLUMNS).where(P.c.external_key == bindparam("key"))
 BY_ID = select(*_PATH_COLUMNS, P.c.expires_at).where(P.c.id == bindparam("pid"))
 IMMUTABLE = select(P.c.order_json, P.c.attention_json).where(P.c.id == bindparam("pid"))
 PRESENTATION = select(PRES.c.shown_at, PRES.c.layout_json).where(
