@@ -28,6 +28,7 @@ from __future__ import annotations
 import asyncio
 import os
 import secrets
+import ssl
 import statistics
 import tempfile
 import time
@@ -66,16 +67,18 @@ def _run(server: Server, participants: int, think: float) -> tuple[list[BotResul
     async def count(request: httpx.Request) -> None:
         sent.append(time.perf_counter())
 
+    tls = ssl.create_default_context()  # made once: a new client would load the CA bundle each time
+
+    def client() -> httpx.AsyncClient:  # one per bot, as a participant has a browser
+        return httpx.AsyncClient(base_url=server.url, timeout=60, verify=tls, event_hooks={"request": [count]})
+
     async def go() -> tuple[list, float]:
-        limits = httpx.Limits(max_connections=CONCURRENCY * 2, max_keepalive_connections=CONCURRENCY * 2)
-        hooks = {"request": [count]}
-        async with httpx.AsyncClient(base_url=server.url, timeout=60, limits=limits, event_hooks=hooks) as client:
-            t0 = time.perf_counter()
-            config = BotConfig(seed=int(think * 10), researcher_token=server.token, think=think)
-            if think:
-                config.pacing, config.ramp = "exponential", RAMP
-            results = await simulate(client, participants, config, CONCURRENCY)
-            return results, time.perf_counter() - t0
+        t0 = time.perf_counter()
+        config = BotConfig(seed=int(think * 10), researcher_token=server.token, think=think)
+        if think:
+            config.pacing, config.ramp = "exponential", RAMP
+        results = await simulate(client, participants, config, CONCURRENCY)
+        return results, time.perf_counter() - t0
 
     results, wall = asyncio.run(go())
     return results, sent, wall

@@ -202,12 +202,18 @@ class Bot:
 
 
 async def simulate(
-    client: httpx.AsyncClient, participants: int, config: BotConfig, concurrency: int = 50
+    client: httpx.AsyncClient | Callable[[], httpx.AsyncClient],
+    participants: int,
+    config: BotConfig,
+    concurrency: int = 50,
 ) -> list[BotResult]:
-    """Run ``participants`` bots, at most ``concurrency`` at a time, on one client.
+    """Run ``participants`` bots, at most ``concurrency`` at a time.
 
-    With ``config.ramp``, the first ``concurrency`` bots each hold their place until a seeded
-    moment within the ramp; the bots after them start as places free up.
+    ``client`` is one client for every bot, or a function that makes one: then each bot has its
+    own, as each participant has a browser (and no client scans a pool of 50 connections per
+    request), closed when the bot is done. With ``config.ramp``, the first ``concurrency`` bots
+    each hold their place until a seeded moment within the ramp; the bots after them start as
+    places free up.
     """
     gate = asyncio.Semaphore(concurrency)
 
@@ -215,7 +221,10 @@ async def simulate(
         async with gate:
             if config.ramp and i < concurrency:
                 await asyncio.sleep(config.ramp * random.Random(f"{config.seed}:{i}:arrival").random())
-            return await Bot(client, i, config).run()
+            if not callable(client):
+                return await Bot(client, i, config).run()
+            async with client() as own:
+                return await Bot(own, i, config).run()
 
     return list(await asyncio.gather(*(one(i) for i in range(participants))))
 
