@@ -4,11 +4,14 @@
 indirect requests (``tests/data/indirect_*.toml``: phrasings that name no place and need
 common knowledge), the share grounded right, the wrong places chosen (a move to another
 place: the costly error) and the clarifying questions asked; and, as regressions, the shared
-``commands.toml`` and the language benchmark's own held-out phrasings. The default set-up is
-``make_backend("auto")`` (the embedded model when it is installed, else the rules).
+``commands.toml`` and the language benchmark's own held-out phrasings. Side by side: the rules
+alone; the semantic layer over the rules in each of its modes (``wordllama``, ``minilm``,
+``combined``: see core/language/semantic/grounder.py); and the default set-up,
+``make_backend("auto")`` (the embedded model when it is installed, else the rules, inside the
+semantic layer in its default mode).
 
-``python -m bench.grounding [--misses]`` prints the same figures and, with ``--misses``,
-every case it got wrong.
+``python -m bench.grounding [--misses] [--quick]`` prints the same figures, then the side-by-side
+table (right / wrong place / asked); with ``--misses``, every case each set-up got wrong.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ SETS = {
     "tuning": DATA / "indirect_tuning.toml",
     "held-out": DATA / "indirect_heldout.toml",  # seen once after the first semantic version
     "held-out 2": DATA / "indirect_heldout2.toml",  # blind to everything after that
+    "held-out 3": DATA / "indirect_heldout3.toml",  # written before MiniLM was added, never tuned on
 }
 
 
@@ -126,30 +130,53 @@ def default_interpreter() -> tuple[Any, Any]:
     return backend.interpreter, backend
 
 
-def bench_grounding(quick: bool = False, misses: bool = False) -> list[Figure]:
-    """Figures of the rules alone and the default set-up on every set (see the module doc)."""
+def interpreters(with_default: bool = True) -> tuple[dict[str, Any], Any]:
+    """The set-ups compared side by side: the rules alone, the semantic layer over the rules in
+    each mode (``wordllama``, ``minilm``, ``combined``; no model layer), and the default
+    ``auto`` set-up (its own mode, with the embedded model for what remains); and the backend
+    to close (None without the default)."""
     from core.language.rules.interpreter import RulesInterpreter
+    from core.language.semantic.dialogue import GroundedInterpreter
+    from core.language.semantic.grounder import MODES, SemanticGrounder
 
+    out: dict[str, Any] = {"rules": RulesInterpreter()}
+    for mode in MODES:
+        out[mode] = GroundedInterpreter(grounder=SemanticGrounder(mode))
+    backend = None
+    if with_default:
+        default, backend = default_interpreter()
+        mode = getattr(getattr(default, "grounder", None), "mode", "none")
+        out[f"default ({backend.name}, {mode})"] = default
+    return out, backend
+
+
+def all_sets(quick: bool = False) -> dict[str, list[Case]]:
+    """The indirect sets and the two regression sets (``quick``: without the language held-out set)."""
+    sets = {name: load_cases(path) for name, path in SETS.items()}
+    sets.update(regression_cases())
+    if quick:
+        sets.pop("language held-out", None)
+    return {k: v for k, v in sets.items() if v}
+
+
+def bench_grounding(quick: bool = False, misses: bool = False, table: list[str] | None = None) -> list[Figure]:
+    """Figures of every set-up of :func:`interpreters` on every set (see the module doc); ``table``,
+    if given, receives the side-by-side table's lines (right / wrong place / asked per cell)."""
     g = "grounding"
     figs: list[Figure] = []
-    default, backend = default_interpreter()
+    sets = all_sets(quick)
+    setups, backend = interpreters()
+    cells: dict[tuple[str, str], Score] = {}
     try:
-        sets = {name: load_cases(path) for name, path in SETS.items()}
-        sets.update(regression_cases())
-        for name, cases in sets.items():
-            if not cases:
-                continue
-            if quick and name == "language held-out":
-                continue
-            for label, interp in (("rules", RulesInterpreter()), (f"default ({backend.name})", default)):
-                s = score(interp, cases)
-                target = ""
-                if name.startswith("held-out") and label != "rules":
-                    target = ">= 0.9"
-                if name == "commands.toml" and label != "rules":
+        for label, interp in setups.items():
+            for name, cases in sets.items():
+                cells[label, name] = s = score(interp, cases)
+                target = wrong_target = ""
+                if label.startswith("default") and name.startswith("held-out"):
+                    target, wrong_target = ">= 0.9", "<= 0.025"
+                if label != "rules" and name == "commands.toml":
                     target = ">= 1.0"
                 figs.append(figure(g, f"{name}: {label}, right", s.accuracy, f"of {s.total}", target))
-                wrong_target = "<= 0.025" if name.startswith("held-out") and label != "rules" else ""
                 figs.append(figure(g, f"{name}: {label}, wrong place", s.wrong_place / s.total, "ratio", wrong_target))
                 if name in SETS:
                     figs.append(figure(g, f"{name}: {label}, asked", s.asked, "cases"))
@@ -158,15 +185,28 @@ def bench_grounding(quick: bool = False, misses: bool = False) -> list[Figure]:
                     for m in s.misses:
                         print(f"  {name} / {label}: {m}")
     finally:
-        backend.close()
+        if backend is not None:
+            backend.close()
+    if table is not None:
+        labels = list(setups)
+        table.append("right / wrong place / asked, per set and set-up")
+        table.append(f"{'set':<20}" + "".join(f"{lab[:26]:>28}" for lab in labels))
+        for name, cases in sets.items():
+            row = f"{name + f' ({len(cases)})':<20}"
+            for lab in labels:
+                c = cells[lab, name]
+                row += f"{f'{c.right} ({c.accuracy:.0%}) / {c.wrong_place} / {c.asked}':>28}"
+            table.append(row)
     return figs
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m bench.grounding [--misses] [--quick]``."""
     args = list(sys.argv[1:] if argv is None else argv)
-    for f in bench_grounding(quick="--quick" in args, misses="--misses" in args):
+    table: list[str] = []
+    for f in bench_grounding(quick="--quick" in args, misses="--misses" in args, table=table):
         print(f.row())
+    print("\n".join(["", *table]))
     return 0
 
 

@@ -33,13 +33,29 @@ from core.language.semantic.grounder import SemanticGrounder, content_words
 from core.language.types import Alternatives, Decision, Snapshot
 from core.world import World
 
-# Tuned on tests/data/indirect_tuning.toml only (bench/grounding.py prints both sets).
-FLOOR = 0.40  # the best place's score needed to move on meaning alone
-FLOOR_NAMED = 0.80  # ... when the user named a place the world lacks ("go to the garage")
-ASK_RATIO = 0.82  # runner-up at least this share of the best: ask which one
-ASK_FLOOR = 0.30  # ... and itself at least this likely
+
+@dataclass(frozen=True)
+class Thresholds:
+    """When the ranking of one mode (grounder.MODES) is sure enough to act on."""
+
+    floor: float  # the best place's score needed to move on meaning alone
+    floor_named: float  # ... when the user named a place the world lacks ("go to the garage")
+    ask_ratio: float  # runner-up at least this share of the best: ask which one
+    ask_floor: float  # ... and itself at least this likely
+    resolve_margin: float = 0.02  # an answer to "which one?" must favour one option by this much
+
+
+# Tuned on tests/data/indirect_tuning.toml only (bench/grounding.py prints every set, every mode).
+# The scores of the modes are on different scales (static-word cosines run higher), hence one row each.
+THRESHOLDS = {
+    "wordllama": Thresholds(floor=0.40, floor_named=0.80, ask_ratio=0.82, ask_floor=0.30),
+    # Measured on the tuning set: a plateau of floors 0.44-0.50 (MiniLM) and 0.38-0.48 (combined) and
+    # ask ratios 0.65-0.70; the middle of each is kept. MiniLM's cosines are compressed (an unrelated
+    # place still scores ~0.3), so the runner-up must be further below the best before it moves.
+    "minilm": Thresholds(floor=0.49, floor_named=0.70, ask_ratio=0.70, ask_floor=0.25),
+    "combined": Thresholds(floor=0.43, floor_named=0.70, ask_ratio=0.70, ask_floor=0.25),
+}
 RULES_BONUS = 0.0  # added to the rules' own implicit choice: measured, any bonus cost more than it gained
-RESOLVE_MARGIN = 0.02  # an answer to "which one?" must favour one option by this much
 # Rules decisions that stand as they are: their reasons say the user named the place.
 _NAMED = ("named destination", "bare place name")
 _SURE_QUERIES = frozenset(
@@ -93,6 +109,7 @@ class GroundedInterpreter:
         self.inner = inner
         self.rules = RulesInterpreter()  # stateless and cheap: the same rules the model layer runs
         self.grounder = grounder or SemanticGrounder()
+        self.thresholds = THRESHOLDS[self.grounder.mode]
         self.memory = _Memory()
         self.last_ranking: list[tuple[str, float]] = []  # for logs and benchmarks
 
@@ -163,9 +180,10 @@ class GroundedInterpreter:
         self.last_ranking = ranking
         (best, s1), (second, s2) = ranking[0], ranking[1] if len(ranking) > 1 else ("", 0.0)
         named = rules.query == "unknown_place" and rules.reason.startswith("no waypoint matches")
-        floor = FLOOR_NAMED if named else FLOOR
+        t = self.thresholds
+        floor = t.floor_named if named else t.floor
         if s1 >= floor:
-            if second and s2 >= ASK_FLOOR and s2 >= ASK_RATIO * s1:
+            if second and s2 >= t.ask_floor and s2 >= t.ask_ratio * s1:
                 names = tuple(world.waypoint(w).name for w in (best, second))
                 return Alternatives(
                     "chat",
@@ -198,7 +216,7 @@ class GroundedInterpreter:
         # "the one in the bedroom", "the living room one": which option do the words favour?
         ranking = self.grounder.rank(text, world, among=(a, b))
         (top, s1), (_, s2) = ranking[0], ranking[1]
-        if s1 > 0 and s1 - s2 >= RESOLVE_MARGIN:
+        if s1 > 0 and s1 - s2 >= self.thresholds.resolve_margin:
             return self._move_to(top, b if top == a else a, f"answer favours {top} ({s1:.2f} vs {s2:.2f})")
         return None
 
@@ -247,7 +265,7 @@ class GroundedInterpreter:
             elif len(self.last_ranking) > 1 and self.last_ranking[0][0] == d.target:
                 # The runner-up, if it was a real contender: "no, the other one" goes there.
                 second, s2 = self.last_ranking[1]
-                m.alternative = second if s2 >= ASK_FLOOR else ""
+                m.alternative = second if s2 >= self.thresholds.ask_floor else ""
             else:
                 m.alternative = ""
             if not m.visited or m.visited[-1] != d.target:

@@ -1,12 +1,20 @@
 """Waypoints ranked by meaning: the user's words against each place's own words.
 
 Each waypoint's text (its name, aliases, description and ``knowledge`` list from the world
-file) is embedded phrase by phrase with :mod:`core.language.semantic.embedder`. A request is
-scored against a place by two views of the same evidence, averaged: the whole request's
-content words against the place's best-matching phrase (so "dragons and wizards" meets "fantasy
-novels with dragons and wizards"), and each content word against its own best phrase, averaged
-over the words (so one strong word is not drowned by two weak ones). Cosine similarities of a
-static table: comparable within a world, which is all :func:`rank` promises.
+file) is embedded phrase by phrase, by one or both of two packaged models:
+
+- ``wordllama`` (:mod:`core.language.semantic.embedder`), a static word table. A request is
+  scored against a place by two views of the same evidence, averaged: the whole request's
+  content words against the place's best-matching phrase (so "dragons and wizards" meets
+  "fantasy novels with dragons and wizards"), and each content word against its own best
+  phrase, averaged over the words (so one strong word is not drowned by two weak ones).
+- ``minilm`` (:mod:`core.language.semantic.minilm`), a 6-layer sentence encoder: the whole
+  request, as said, against the place's best-matching phrase. It reads the sentence, not the
+  words one by one ("someone is knocking" meets "a visitor at the door").
+- ``combined``: a weighted sum of the two scores.
+
+Cosine similarities: comparable within a world and a mode, which is all :func:`rank` promises
+(each mode has its own thresholds in :mod:`core.language.semantic.dialogue`).
 
 Nothing here names a place of a particular world, and nothing sees the explanation frame.
 """
@@ -21,10 +29,27 @@ import numpy as np
 
 from core.language.rules.clauses import cues
 from core.language.rules.text import load_prompt, stem, words
-from core.language.semantic import embedder
+from core.language.semantic import embedder, minilm
 from core.world import Waypoint, World
 
-WHOLE_WEIGHT = 0.5  # the whole request against a place's best phrase; the rest: word by word
+WHOLE_WEIGHT = 0.5  # wordllama: the whole request against a place's best phrase; the rest: word by word
+MINILM_WEIGHT = 0.5  # combined: MiniLM's share of the score; the rest: wordllama's
+MODES = ("wordllama", "minilm", "combined")
+
+
+DEFAULT_MODE = "combined"  # the measured best (bench/grounding.py prints every mode side by side)
+
+
+def available_modes() -> tuple[str, ...]:
+    """The modes whose models are installed."""
+    wl, ml = embedder.available(), minilm.available()
+    return tuple(m for m, ok in (("wordllama", wl), ("minilm", ml), ("combined", wl and ml)) if ok)
+
+
+def default_mode() -> str:
+    """:data:`DEFAULT_MODE` if its models are installed, else the one model that is ("" if none)."""
+    modes = available_modes()
+    return DEFAULT_MODE if DEFAULT_MODE in modes else (modes[0] if modes else "")
 
 
 @cache
@@ -62,7 +87,8 @@ def _generic_words(world: World) -> frozenset[str]:
 class _Place:
     id: str
     phrases: tuple[str, ...]
-    vectors: np.ndarray  # one unit row per phrase
+    vectors: np.ndarray | None  # wordllama: one unit row per phrase
+    sentences: np.ndarray | None  # MiniLM: one unit row per phrase
 
 
 def place_phrases(wp: Waypoint) -> tuple[str, ...]:
@@ -77,23 +103,34 @@ def place_phrases(wp: Waypoint) -> tuple[str, ...]:
 
 
 class SemanticGrounder:
-    """``rank(text, world)``: the world's waypoints by how well their knowledge fits the words."""
+    """``rank(text, world)``: the world's waypoints by how well their knowledge fits the words.
 
-    def __init__(self) -> None:
+    ``mode`` is one of :data:`MODES` (default: :func:`default_mode`).
+    """
+
+    def __init__(self, mode: str | None = None) -> None:
+        self.mode = mode or default_mode() or DEFAULT_MODE
+        if self.mode not in MODES:
+            raise ValueError(f"semantic mode {self.mode!r}: choose one of {', '.join(MODES)}")
         self._lock = threading.Lock()
         self._worlds: dict[int, tuple[World, list[_Place]]] = {}
         self._generic: dict[int, frozenset[str]] = {}
 
     def prepare(self, world: World) -> list[_Place]:
-        """Embed ``world``'s waypoint phrases (once per world object; a few ms)."""
+        """Embed ``world``'s waypoint phrases (once per world object: a few ms with wordllama; MiniLM
+        embeds each distinct phrase once per process, in batches, ~1-2 s for a world)."""
         with self._lock:
             hit = self._worlds.get(id(world))
             if hit is not None and hit[0] is world:
                 return hit[1]
             places = []
-            for wp in world.waypoints:
-                phrases = place_phrases(wp)
-                places.append(_Place(wp.id, phrases, embedder.embed(list(phrases))))
+            every = [place_phrases(wp) for wp in world.waypoints]
+            if self.mode != "wordllama":
+                minilm.embed_cached([p for phrases in every for p in phrases])  # one batched pass
+            for wp, phrases in zip(world.waypoints, every, strict=True):
+                vectors = embedder.embed(list(phrases)) if self.mode != "minilm" else None
+                sentences = minilm.embed_cached(list(phrases)) if self.mode != "wordllama" else None
+                places.append(_Place(wp.id, phrases, vectors, sentences))
             if len(self._worlds) > 8:
                 self._worlds.clear()
             self._worlds[id(world)] = (world, places)
@@ -110,12 +147,31 @@ class SemanticGrounder:
         content = [w for w in content_words(text) if stem(w.split()[0]) not in generic]
         if not content:
             return [(p.id, 0.0) for p in places]
-        whole = embedder.embed_one(" ".join(content))
-        each = np.stack([embedder.embed_one(w) for w in content])
-        scored = []
-        for p in places:
-            best_whole = float(np.max(p.vectors @ whole))
-            best_each = float(np.mean(np.max(each @ p.vectors.T, axis=1)))
-            scored.append((p.id, WHOLE_WEIGHT * best_whole + (1 - WHOLE_WEIGHT) * best_each))
+        share = {"wordllama": 0.0, "minilm": 1.0}.get(self.mode, MINILM_WEIGHT)  # MiniLM's share
+        scores = np.zeros(len(places))
+        if share < 1.0:
+            scores += (1.0 - share) * self._by_words(content, places)
+        if share > 0.0:
+            scores += share * self._by_sentence(text, places)
+        scored = [(p.id, float(s)) for p, s in zip(places, scores, strict=True)]
         order = {p.id: i for i, p in enumerate(places)}
         return sorted(scored, key=lambda r: (-r[1], order[r[0]]))
+
+    @staticmethod
+    def _by_words(content: list[str], places: list[_Place]) -> np.ndarray:
+        """wordllama's score of each place: whole request and word by word (module doc)."""
+        whole = embedder.embed_one(" ".join(content))
+        each = np.stack([embedder.embed_one(w) for w in content])
+        out = []
+        for p in places:
+            assert p.vectors is not None
+            best_whole = float(np.max(p.vectors @ whole))
+            best_each = float(np.mean(np.max(each @ p.vectors.T, axis=1)))
+            out.append(WHOLE_WEIGHT * best_whole + (1 - WHOLE_WEIGHT) * best_each)
+        return np.array(out)
+
+    @staticmethod
+    def _by_sentence(text: str, places: list[_Place]) -> np.ndarray:
+        """MiniLM's score of each place: the request as said against the place's best phrase."""
+        v = minilm.embed_one(" ".join(text.split()))
+        return np.array([float(np.max(p.sentences @ v)) for p in places if p.sentences is not None])

@@ -1,7 +1,7 @@
-"""The semantic layer (issue #15): real wordllama embeddings, the clarifying dialogue, follow-ups.
+"""The semantic layer (issue #15): real embeddings, the clarifying dialogue, follow-ups.
 
-No mocks: the packaged wordllama table ranks the world files' own waypoint knowledge, and
-the dialogue runs through the real rules. The figures are benchmarks
+No mocks: the packaged wordllama table and the packaged MiniLM encoder (run in numpy) rank the
+world files' own waypoint knowledge, and the dialogue runs through the real rules. The figures are benchmarks
 (``mentalist bench --only grounding``); these tests hold the measured floors and behaviour.
 """
 
@@ -19,9 +19,9 @@ from core.language.audit import audit_utterance
 from core.language.backends import at_rest, make_backend, with_meaning
 from core.language.rules.interpreter import RulesInterpreter
 from core.language.rules.narrator import RulesNarrator
-from core.language.semantic import embedder
+from core.language.semantic import embedder, minilm
 from core.language.semantic.dialogue import GroundedInterpreter
-from core.language.semantic.grounder import SemanticGrounder, content_words
+from core.language.semantic.grounder import DEFAULT_MODE, MODES, SemanticGrounder, content_words
 from core.language.types import Decision, Frame
 from tests.conftest import world
 
@@ -42,6 +42,33 @@ def test_wordllama_loads_from_its_package_without_the_network():
     v = embedder.embed(["a quiet place to read", "fantasy novels with dragons"])
     assert v.shape == (2, 256)
     assert abs(float((v * v).sum(axis=1)[0]) - 1.0) < 1e-4  # unit rows: dot products are cosines
+
+
+def test_minilm_runs_in_numpy_and_reproduces_the_published_similarities():
+    # sentence-transformers' own example for all-MiniLM-L6-v2 (its README and docs):
+    # cos(weather, sunny) 0.6660, cos(weather, stadium) 0.1046, cos(sunny, stadium) 0.1411.
+    assert minilm.available()
+    v = minilm.embed(["The weather is lovely today.", "It's so sunny outside!", "He drove to the stadium."])
+    assert v.shape == (3, 384)
+    sims = v @ v.T
+    for (i, j), ref in {(0, 1): 0.6660, (0, 2): 0.1046, (1, 2): 0.1411}.items():
+        assert abs(float(sims[i, j]) - ref) < 5e-4, (i, j, float(sims[i, j]))
+    # A paraphrase scores far above an unrelated sentence, batched or one at a time alike.
+    a, b, c = minilm.embed(["Someone is knocking at the door.", "A visitor is at the door.", "I want to fry an egg."])
+    assert float(a @ b) > float(a @ c) + 0.3
+    assert abs(float(minilm.embed(["A visitor is at the door."])[0] @ b) - 1.0) < 1e-5
+    assert "torch" not in __import__("sys").modules  # the package's declared torch stack is never loaded
+
+
+def test_every_mode_ranks_and_a_bad_mode_is_refused():
+    w = world("small_house")
+    for mode in MODES:
+        ranking = SemanticGrounder(mode).rank("Someone is knocking at the door", w)
+        assert ranking[0][0] == "front_door", (mode, ranking[:3])
+        assert sorted(wp for wp, _ in ranking) == sorted(w.waypoint_ids)
+    assert GroundedInterpreter().grounder.mode == DEFAULT_MODE
+    with pytest.raises(ValueError, match="semantic mode"):
+        SemanticGrounder("bert")
 
 
 def test_rank_orders_every_waypoint_by_meaning():
