@@ -43,6 +43,7 @@ class Thresholds:
     ask_ratio: float  # runner-up at least this share of the best: ask which one
     ask_floor: float  # ... and itself at least this likely
     resolve_margin: float = 0.02  # an answer to "which one?" must favour one option by this much
+    rules_bonus: float = 0.0  # added to the rules' own implicit choice (wordllama: any bonus cost more than it gained)
 
 
 # Tuned on tests/data/indirect_tuning.toml only (bench/grounding.py prints every set, every mode).
@@ -55,9 +56,9 @@ THRESHOLDS = {
     "minilm": Thresholds(floor=0.49, floor_named=0.70, ask_ratio=0.70, ask_floor=0.25),
     "combined": Thresholds(floor=0.43, floor_named=0.70, ask_ratio=0.70, ask_floor=0.25),
 }
-RULES_BONUS = 0.0  # added to the rules' own implicit choice: measured, any bonus cost more than it gained
 # Rules decisions that stand as they are: their reasons say the user named the place.
 _NAMED = ("named destination", "bare place name")
+_WORDED = "destination grounded in the utterance"  # the rules matched a request in a place's own words
 _SURE_QUERIES = frozenset(
     {"state", "position", "goal", "reason", "confidence", "identity", "capability", "places", "greeting"}
 )
@@ -175,7 +176,7 @@ class GroundedInterpreter:
     ) -> Decision:
         ranking = self.grounder.rank(text, world)
         if rules.action == "move":
-            ranking = [(wp, s + (RULES_BONUS if wp == rules.target else 0.0)) for wp, s in ranking]
+            ranking = [(wp, s + (self.thresholds.rules_bonus if wp == rules.target else 0.0)) for wp, s in ranking]
             ranking.sort(key=lambda r: -r[1])
         self.last_ranking = ranking
         (best, s1), (second, s2) = ranking[0], ranking[1] if len(ranking) > 1 else ("", 0.0)
@@ -184,6 +185,10 @@ class GroundedInterpreter:
         floor = t.floor_named if named else t.floor
         if s1 >= floor:
             if second and s2 >= t.ask_floor and s2 >= t.ask_ratio * s1:
+                if rules.action == "move" and rules.reason.startswith(_WORDED) and rules.target in (best, second):
+                    # The meaning cannot choose, and the rules grounded a request to go somewhere in one's
+                    # own words ("get internet access to post about a wellness book"): those words decide.
+                    return Decision("move", target=rules.target, reason=f"meaning tie ({best}, {second}), named word")
                 names = tuple(world.waypoint(w).name for w in (best, second))
                 return Alternatives(
                     "chat",
