@@ -159,11 +159,56 @@ def all_sets(quick: bool = False) -> dict[str, list[Case]]:
     return {k: v for k, v in sets.items() if v}
 
 
+def bench_latency(g: str = "grounding") -> list[Figure]:
+    """MiniLM's costs: loading the model, encoding both worlds' phrases without the disk cache and
+    reading them back from it, and a request's ranking (median and p95 over the tuning set) in each
+    mode, the worlds prepared."""
+    import statistics
+
+    from core.language.semantic import minilm
+    from core.language.semantic.grounder import MODES, SemanticGrounder, place_phrases
+
+    figs: list[Figure] = []
+    if not minilm.available():
+        return figs
+    t = time.perf_counter()
+    minilm.model()
+    figs.append(figure(g, "MiniLM load (weights + tokenizer)", time.perf_counter() - t, "s"))
+    worlds = [load_world(n) for n in ("bookstore", "small_house")]
+    phrases = list(dict.fromkeys(p for w in worlds for wp in w.waypoints for p in place_phrases(wp)))
+    t = time.perf_counter()
+    minilm.embed(phrases)
+    figs.append(figure(g, f"MiniLM encode both worlds' {len(phrases)} phrases", time.perf_counter() - t, "s"))
+    minilm.embed_cached(phrases)  # on disk now, if it was not
+    minilm._CACHE.clear()
+    minilm._CACHE_READ = False
+    t = time.perf_counter()
+    minilm.embed_cached(phrases)
+    figs.append(figure(g, "MiniLM phrases read back from the disk cache", time.perf_counter() - t, "s"))
+    cases = load_cases(SETS["tuning"])
+    by_name = {w.name: w for w in worlds}
+    for mode in MODES:
+        grounder = SemanticGrounder(mode)
+        for w in worlds:
+            grounder.prepare(w)
+        times = []
+        for i, case in enumerate(cases):
+            text = f"{case.say} ({mode} {i})"  # never a sentence already encoded
+            t = time.perf_counter()
+            grounder.rank(text, by_name[case.world])
+            times.append(time.perf_counter() - t)
+        p95 = sorted(times)[int(0.95 * (len(times) - 1))]
+        target = "< 0.05" if mode != "wordllama" else ""
+        figs.append(figure(g, f"ranking one request, {mode}: median", statistics.median(times), "s", target))
+        figs.append(figure(g, f"ranking one request, {mode}: p95", p95, "s"))
+    return figs
+
+
 def bench_grounding(quick: bool = False, misses: bool = False, table: list[str] | None = None) -> list[Figure]:
     """Figures of every set-up of :func:`interpreters` on every set (see the module doc); ``table``,
     if given, receives the side-by-side table's lines (right / wrong place / asked per cell)."""
     g = "grounding"
-    figs: list[Figure] = []
+    figs: list[Figure] = bench_latency(g)
     sets = all_sets(quick)
     setups, backend = interpreters()
     cells: dict[tuple[str, str], Score] = {}

@@ -22,7 +22,9 @@ every frame.
 
 from __future__ import annotations
 
+import contextlib
 import random
+import threading
 from dataclasses import dataclass, field, replace
 from functools import cache
 
@@ -134,10 +136,16 @@ class GroundedInterpreter:
         self.memory = _Memory()
 
     def warm(self, world: World) -> None:
-        """Embed the world's waypoint phrases, and let the wrapped layer warm up."""
-        self.grounder.prepare(world)
+        """Embed the world's waypoint phrases in the background (MiniLM takes seconds the first time,
+        before its disk cache has them; a request meanwhile waits for them), and let the wrapped
+        layer warm up."""
+        threading.Thread(target=self._prepare_quietly, args=(world,), name="semantic-warm", daemon=True).start()
         if self.inner is not None:
             self.inner.warm(world)
+
+    def _prepare_quietly(self, world: World) -> None:
+        with contextlib.suppress(Exception):  # a failure shows at the first request, which falls back on the rules
+            self.grounder.prepare(world)
 
     def interpret(
         self, text: str, world: World, snapshot: Snapshot | None = None, rng: random.Random | None = None

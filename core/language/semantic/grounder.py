@@ -118,7 +118,8 @@ class SemanticGrounder:
 
     def prepare(self, world: World) -> list[_Place]:
         """Embed ``world``'s waypoint phrases (once per world object: a few ms with wordllama; MiniLM
-        embeds each distinct phrase once per process, in batches, ~1-2 s for a world)."""
+        encodes each distinct phrase once, in batches, 3-10 s for a world on a 2-core machine, and
+        keeps them on disk: later processes read them back in milliseconds)."""
         with self._lock:
             hit = self._worlds.get(id(world))
             if hit is not None and hit[0] is world:

@@ -189,13 +189,22 @@ _CACHE_LOCK = threading.Lock()
 _CACHE_READ = False
 
 
+def cache_dir() -> Path | None:
+    """Where phrase vectors are kept: ``$MENTALIST_EMBED_CACHE_DIR`` (set empty: nowhere), else
+    ``$XDG_CACHE_HOME/mentalist/embeddings``, else ``~/.cache/mentalist/embeddings``. Apart from the
+    prompt cache: these depend only on the model and the phrase, so every run may share them."""
+    env = os.environ.get("MENTALIST_EMBED_CACHE_DIR")
+    if env is not None:
+        return Path(env).expanduser() if env.strip() else None
+    base = os.environ.get("XDG_CACHE_HOME", "").strip()
+    return (Path(base) if base else Path.home() / ".cache") / "mentalist" / "embeddings"
+
+
 def _cache_file() -> Path | None:
-    """The phrase vectors kept on disk beside the prompt cache, one file per model build."""
+    """The phrase vectors kept on disk, one file per model build."""
     from importlib.metadata import PackageNotFoundError, version
 
-    from core.paths import prompt_cache_dir
-
-    folder, base = prompt_cache_dir(), model_dir()
+    folder, base = cache_dir(), model_dir()
     if folder is None or base is None:
         return None
     try:
@@ -238,8 +247,8 @@ def _write_cache() -> None:
 
 def embed_cached(texts: list[str]) -> np.ndarray:
     """Like :func:`embed`, each distinct text encoded once (the missing ones in one batch), and kept
-    on disk (``core.paths.prompt_cache_dir``) so that the next process starts without encoding a
-    world's phrases again."""
+    on disk (:func:`cache_dir`) so that the next process starts without encoding a world's phrases
+    again."""
     with _CACHE_LOCK:
         _read_cache()
         missing = list(dict.fromkeys(t for t in texts if t not in _CACHE))

@@ -60,6 +60,24 @@ def test_minilm_runs_in_numpy_and_reproduces_the_published_similarities():
     assert "torch" not in __import__("sys").modules  # the package's declared torch stack is never loaded
 
 
+def test_minilm_phrase_vectors_are_kept_on_disk_and_read_back(tmp_path, monkeypatch):
+    monkeypatch.setenv("MENTALIST_EMBED_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(minilm, "_CACHE", {})
+    monkeypatch.setattr(minilm, "_CACHE_READ", False)
+    phrases = ["fantasy novels with dragons", "check and send email"]
+    first = minilm.embed_cached(phrases)
+    assert len(list(tmp_path.glob("minilm-phrases-*.npz"))) == 1
+    monkeypatch.setattr(minilm, "_CACHE", {})  # a new process: only the file remains
+    monkeypatch.setattr(minilm, "_CACHE_READ", False)
+    again = minilm.embed_cached(phrases)
+    assert set(minilm._CACHE) == set(phrases)  # read back, not encoded anew
+    assert abs(again - first).max() < 1e-6 and abs(again - minilm.embed(phrases)).max() < 1e-5
+    next(tmp_path.glob("*.npz")).write_bytes(b"not a numpy file")
+    monkeypatch.setattr(minilm, "_CACHE", {})
+    monkeypatch.setattr(minilm, "_CACHE_READ", False)
+    assert abs(minilm.embed_cached(phrases) - first).max() < 1e-5  # a damaged cache is recomputed
+
+
 def test_every_mode_ranks_and_a_bad_mode_is_refused():
     w = world("small_house")
     for mode in MODES:
@@ -137,6 +155,15 @@ def test_two_equally_likely_places_are_asked_about_and_the_answer_resolves_it(gi
         assert (q.action, q.query, set(q.options)) == ("chat", "clarify", {"tv", "bedroom_tv"}), q
         d = say(gi, answer)
         assert (d.action, d.target) == ("move", expect), (answer, q.options, d)
+
+
+def test_lying_down_asks_bed_or_sofa_and_a_place_named_in_the_request_breaks_a_tie(gi):
+    q = say(gi, "I want to lie down.")
+    assert (q.action, q.query, set(q.options)) == ("chat", "clarify", {"bed", "sofa"}), q
+    gi.reset()
+    # Both shelves fit the meaning; the request's own words name the internet point.
+    d = say(gi, "I need to get internet access to post about a wellness book. Go to the most suitable place.", "bookstore")
+    assert (d.action, d.target) == ("move", "internet"), d
 
 
 def test_a_new_command_after_a_question_is_a_new_command(gi):
