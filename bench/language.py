@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 from unittest import mock
 
+from bench.narration import narration_figures, run_narrations, session_variety
 from bench.run import Figure, figure
 from core.language.types import Decision, Frame, NavState, PoseState, Snapshot, TargetState
 from core.nav.status import GoalStatus
@@ -168,12 +169,6 @@ def narration_cases(world: World, situations: Sequence[str] = NARRATION_SITUATIO
     return cases
 
 
-def _quantile(values: Sequence[float], q: float) -> float:
-    """The ``q`` quantile of ``values`` (nearest rank)."""
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, max(0, round(q * len(ordered)) - 1))]
-
-
 def _rss_mb() -> float:
     with contextlib.suppress(OSError, ValueError, IndexError), open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
@@ -209,6 +204,7 @@ def bench_language(quick: bool = False) -> list[Figure]:
             backend.close()
         if not quick:
             figs += _session_first_tokens()
+        figs += session_variety(quick)
     return figs
 
 
@@ -248,49 +244,14 @@ def _bench(backend: Any, quick: bool, rss0: float) -> list[Figure]:
             right, total, _ = grounding(interp, cases)
             figs.append(figure(g, f"grounding {name}, {label}", right / total, "ratio"))
 
-    # -- narration: acceptance per frame, first token, decode speed
-    narrator = backend.narrator
-    unforeseen, anticipated, rates = [], [], []
-    worlds = [bookstore] if quick else [bookstore, load_world("small_house")]
-    situations = NARRATION_SITUATIONS[:6] if quick else NARRATION_SITUATIONS
-    for frame in Frame:
-        accepted = total = 0
-        cold = True  # the frame's first line evaluates the frame prompt: not a first-token case
-        for world in worlds:
-            for sit, snap, decision in narration_cases(world, situations, pairs=1 if quick else 2):
-                if sit == "arrived":
-                    # As a session does while the robot drives there (Session._narration_loop).
-                    narrator.anticipate(sit, frame, snap)
-                    engine.wait_idle()
-                utt = narrator.narrate(sit, frame, snap, decision, random.Random(total))
-                total += 1
-                accepted += utt.source == "llm"
-                # The first attempt only: a retry finds its prompt evaluated already.
-                gen = narrator.last[0] if narrator.last else None
-                if gen is not None and gen.first_token_s is not None and gen.tokens > 1 and not cold:
-                    (anticipated if sit == "arrived" else unforeseen).append(gen.first_token_s)
-                cold = False
-                for gen in narrator.last:
-                    if gen.first_token_s is not None and gen.tokens > 1 and gen.total_s > gen.first_token_s:
-                        rates.append((gen.tokens - 1) / (gen.total_s - gen.first_token_s))
-        figs.append(figure(g, f"guard acceptance, {frame.value}", accepted / max(1, total), "ratio"))
-    first = unforeseen + anticipated
-    if first:
-        figs += [
-            figure(g, "narration first token (median)", statistics.median(first), "s", "< 0.6"),
-            figure(g, "narration first token (p90)", _quantile(first, 0.9), "s"),
-        ]
-    for label, values in (("questions", unforeseen), ("arrival anticipated", anticipated)):
-        if values:
-            figs.append(figure(g, f"first token, {label} (median)", statistics.median(values), "s"))
-    if rates:
-        figs.append(figure(g, "narration decode speed (median)", statistics.median(rates), "tok/s"))
+    # -- narration: acceptance per frame, first token, decode speed (bench/narration.py)
+    figs += narration_figures(run_narrations(backend, quick))
     figs.append(figure(g, "peak RSS (process)", _peak_rss_mb(), "MB", "< 600"))
     figs.append(figure(g, "RSS added by the backend", _rss_mb() - rss0, "MB"))
 
     # -- overhead: the engine path (worker thread, streaming, cancel checks, guard) against a raw
     # llama.cpp completion of the same prompt, both warm, same greedy tokens.
-    figs.append(_overhead(engine, narrator, bookstore, reps=3 if quick else 5))
+    figs.append(_overhead(engine, backend.narrator, bookstore, reps=3 if quick else 5))
     return figs
 
 
