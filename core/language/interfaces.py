@@ -29,6 +29,7 @@ class EngineCapabilities:
     prefetch: bool  # prompts are evaluated ahead (prefetch) and is_cached says whether one is
     choose: bool  # choose() picks among options by the model's probabilities
     grammar: bool  # compile_gbnf() gives a grammar generate() honours; else only a JSON schema is
+    avoid: bool = False  # generate(avoid=...) keeps the reply from saying again runs of words of given texts
 
 
 @runtime_checkable
@@ -53,6 +54,8 @@ class Engine(Protocol):
         seed: int = 0,
         prefill: str = "",
         tag: str = "",
+        avoid: Sequence[str] = (),
+        keep: Sequence[str] = (),
     ) -> Generation:
         """One chat completion; a failure is a Generation with ``error`` set."""
         ...

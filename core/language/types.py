@@ -8,6 +8,7 @@ number an utterance says must come from its snapshot.
 
 from __future__ import annotations
 
+import collections
 import math
 import random
 from dataclasses import asdict, dataclass, field
@@ -229,7 +230,37 @@ def finite(x: float, default: float = 0.0) -> float:
     return x if math.isfinite(x) else default
 
 
-def narration_rng(seed: int) -> random.Random:
+class NarrationStream(random.Random):
+    """A session's narration stream: its random draws, and the last lines said (oldest first).
+
+    The model narrator keeps a line's wording away from the lines in ``recent``
+    (``core.language.llm.variety``) and adds each line it says, its own or the rules',
+    with :meth:`said`; the rules narrator draws its phrasings only.
+    Both are fixed by the seed and the lines asked for, so the same seed gives the same lines.
+    """
+
+    WINDOW = 8  # lines: about a scripted session's worth
+
+    def __init__(self, x: Any = None) -> None:
+        super().__init__(x)
+        self.recent: collections.deque[str] = collections.deque(maxlen=self.WINDOW)
+
+    def said(self, text: str) -> None:
+        """Note a line that was said (the oldest one leaves the window)."""
+        self.recent.append(text)
+
+    def __reduce__(self) -> tuple[Any, ...]:  # the window travels with the draws (copy, pickle)
+        return _restore_stream, (self.getstate(), tuple(self.recent))
+
+
+def _restore_stream(state: Any, recent: tuple[str, ...]) -> NarrationStream:
+    stream = NarrationStream()
+    stream.setstate(state)
+    stream.recent.extend(recent)
+    return stream
+
+
+def narration_rng(seed: int) -> NarrationStream:
     """The narrator's random stream for a session seed: the live session and re-narration draw
     phrasings from this very stream, so re-narrating a recording into its frame reproduces it."""
-    return random.Random(f"narrate-{seed}")
+    return NarrationStream(f"narrate-{seed}")

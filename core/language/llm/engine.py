@@ -28,6 +28,7 @@ from core.language.llm.kv_states import PrefixStates
 from core.language.llm.model_file import check_gguf, file_sha256
 from core.language.llm.options import walk_options
 from core.language.llm.prompt_store import PromptStore
+from core.language.llm.variety import NoRepeat
 from core.paths import prompt_cache_dir
 
 DEFAULT_CACHE = "default"
@@ -77,7 +78,7 @@ class LocalEngine:
     itself cannot be interrupted). The chat template is the model's own.
     """
 
-    capabilities = EngineCapabilities(prefill=True, prefetch=True, choose=True, grammar=True)
+    capabilities = EngineCapabilities(prefill=True, prefetch=True, choose=True, grammar=True, avoid=True)
 
     def __init__(
         self,
@@ -275,6 +276,8 @@ class LocalEngine:
         seed: int = 0,
         prefill: str = "",
         tag: str = "",
+        avoid: Sequence[str] = (),
+        keep: Sequence[str] = (),
     ) -> Generation:
         """One chat completion under ``timeout`` seconds (queueing included).
 
@@ -283,13 +286,15 @@ class LocalEngine:
         each piece of text as it is decoded, on the worker thread; it is not
         called after the call has returned (timeout or cancel); a true return
         value stops the generation. ``prefill`` starts the reply (the model
-        continues it); it is part of the returned text but not streamed.
+        continues it); it is part of the returned text but not streamed. ``avoid``: texts whose
+        runs of tokens the reply must not say again, but for runs with a number or a token of
+        ``keep`` in them (see :class:`~core.language.llm.variety.NoRepeat`).
         """
         t0 = time.monotonic()
         first_deadline = t0 + first_token_timeout if first_token_timeout else None
 
         def run(job: Job) -> Generation:
-            from llama_cpp import LlamaGrammar, StoppingCriteriaList
+            from llama_cpp import LlamaGrammar, LogitsProcessorList, StoppingCriteriaList
 
             g = grammar
             if g is None and schema is not None:
@@ -302,6 +307,7 @@ class LocalEngine:
                     return True
                 return job.stopped()
 
+            processors = LogitsProcessorList([NoRepeat.for_model(self.llama, avoid, keep)]) if avoid else None
             pieces: list[str] = []
             stream = self.llama.create_completion(
                 prompt,
@@ -315,6 +321,7 @@ class LocalEngine:
                 grammar=g,
                 seed=seed,
                 stopping_criteria=StoppingCriteriaList([should_stop]),
+                logits_processor=processors,
             )
             finish = ""
             aborted = False

@@ -27,9 +27,10 @@ from core.language.llm.prompts import (
     narrator_prompt,
     skip_cold,
 )
+from core.language.llm.variety import choose_lead
 from core.language.notices import Notices
 from core.language.rules.narrator import RulesNarrator, snapshot_fields
-from core.language.types import Decision, Frame, Snapshot, Utterance
+from core.language.types import Decision, Frame, NarrationStream, Snapshot, Utterance
 from core.nav.status import ACTIVE_STATUSES
 
 CANCELED = "canceled"  # the reason recorded for a narration a new command superseded
@@ -60,6 +61,7 @@ class LLMNarrator:
         rules: RulesNarrator | None = None,
         label: str = "language model",
         wait_cold: bool = False,
+        avoid_recent: bool = True,
     ) -> None:
         self.engine = engine
         self.wait_cold = wait_cold  # see LLMInterpreter
@@ -71,6 +73,8 @@ class LLMNarrator:
         self.notices = notices or Notices()
         self.rules = rules or RulesNarrator()
         self.label = label
+        # Keep a line's wording away from the session's recent lines (core.language.llm.variety).
+        self.avoid_recent = avoid_recent
         self.last: list[Generation] = []  # the model calls of the last narration (for benchmarks)
 
     def messages(
@@ -80,20 +84,40 @@ class LLMNarrator:
         frame = Frame(frame)
         return narrator_prompt(frame).messages(narration_user_turn(situation, frame, snapshot, decision))
 
-    def lead(
+    def leads(
         self, situation: str, frame: Frame | str, active: bool = False, fields: Mapping[str, str] | None = None
-    ) -> str:
-        """The words the reply starts with (``prompts/llm.toml`` [leads]); empty for a server."""
+    ) -> list[str]:
+        """The words a reply may start with (``prompts/llm.toml`` [leads]: one or a list); none for a server.
+
+        With ``fields``, each lead filled in; a lead naming a field that ``fields`` lacks is left out.
+        """
         if not self.engine.capabilities.prefill:
-            return ""
+            return []
         leads = llm_settings().get("leads", {}).get(Frame(frame).value, {})
         state = "active" if active else "idle"
-        lead = str(leads.get(f"{situation}_{state}", leads.get(situation, "")))
-        if fields is not None and PLACEHOLDER.search(lead):
-            if not set(PLACEHOLDER.findall(lead)) <= fields.keys():
-                return ""
-            lead = lead.format_map(fields)
-        return lead
+        found = leads.get(f"{situation}_{state}", leads.get(situation, ""))
+        out = []
+        for lead in [found] if isinstance(found, str) else list(found):
+            if fields is not None and PLACEHOLDER.search(lead):
+                if not set(PLACEHOLDER.findall(lead)) <= fields.keys():
+                    continue
+                lead = lead.format_map(fields)
+            if lead:
+                out.append(str(lead))
+        return out
+
+    def lead(
+        self,
+        situation: str,
+        frame: Frame | str,
+        active: bool = False,
+        fields: Mapping[str, str] | None = None,
+        recent: Sequence[str] = (),
+        seed: int = 0,
+    ) -> str:
+        """The words the reply starts with: one of :meth:`leads` no line of ``recent`` started with
+        (:func:`~core.language.llm.variety.choose_lead`); empty for a server."""
+        return choose_lead(self.leads(situation, frame, active, fields), recent, seed)
 
     def warm(self, frame: Frame | str, snapshot: Snapshot) -> None:
         """Evaluate the frame's prompt prefix in the background (an in-process model), so the first line is fast."""
@@ -139,14 +163,22 @@ class LLMNarrator:
         # keeps the narration random stream the same whatever the model does.
         fallback = self.rules.narrate(situation, frame, snapshot, decision, rng)
         seed = (rng or random.Random()).randrange(1 << 30)
+        stream = rng if isinstance(rng, NarrationStream) else None
+        recent = tuple(stream.recent) if stream is not None and self.avoid_recent else ()
         self.last = []
         if situation in llm_settings().get("rules_only", ()):
-            return fallback
-        try:
-            utt = self._generate(situation, frame, snapshot, decision, fallback, seed, on_token, on_reset, t0)
-        except Exception as exc:  # a broken engine must not silence the robot
-            utt = replace(fallback, source="fallback", rejected=(("", f"engine error: {exc}"),))
-        return replace(utt, line_s=time.monotonic() - t0)
+            utt = fallback
+        else:
+            try:
+                utt = self._generate(
+                    situation, frame, snapshot, decision, fallback, seed, recent, on_token, on_reset, t0
+                )
+            except Exception as exc:  # a broken engine must not silence the robot
+                utt = replace(fallback, source="fallback", rejected=(("", f"engine error: {exc}"),))
+            utt = replace(utt, line_s=time.monotonic() - t0)
+        if stream is not None:
+            stream.said(utt.text)
+        return utt
 
     def _generate(
         self,
@@ -156,6 +188,7 @@ class LLMNarrator:
         decision: Decision | None,
         fallback: Utterance,
         seed: int,
+        recent: Sequence[str],
         on_token: Callable[[str], None] | None,
         on_reset: Callable[[], None] | None,
         t0: float,
@@ -164,7 +197,11 @@ class LLMNarrator:
         if skip_cold(self.engine, messages, self.wait_cold, self.notices, self.label):
             return replace(fallback, source="fallback", rejected=(("", "warming up (its prompt is being evaluated)"),))
         active = snapshot.target is not None and snapshot.nav.status in ACTIVE_STATUSES
-        lead = self.lead(situation, frame, active, snapshot_fields(snapshot, decision, random.Random(0)))
+        fields = snapshot_fields(snapshot, decision, random.Random(0))
+        lead = self.lead(situation, frame, active, fields, recent, seed)
+        # The recent lines' wording is not said again, but for the facts: numbers and names.
+        avoid = recent if self.engine.capabilities.avoid else ()
+        keep = [*snapshot.places, *_names(snapshot, fields)]
         rejected: list[tuple[str, str]] = []
         first: float | None = None
         # ``timeout`` bounds the whole narration, retry included: the session waits for one line.
@@ -194,6 +231,8 @@ class LLMNarrator:
                 seed=seed + attempt,
                 prefill=lead,
                 tag=NARRATE,
+                avoid=avoid,
+                keep=keep,
             )
             self.last.append(gen)
             if first is None and gen.first_token_s is not None:
@@ -219,6 +258,14 @@ class LLMNarrator:
     def cancel(self) -> None:
         """Cancel the running narration: it returns the rules' line with a ``canceled`` rejection."""
         self.engine.cancel(NARRATE)
+
+
+def _names(snapshot: Snapshot, fields: Mapping[str, str]) -> list[str]:
+    """The names a line may say as they are: the target's and the place the user asked for."""
+    names = [fields.get("target_name", ""), fields.get("mentioned", ""), fields.get("world", "")]
+    if snapshot.target is not None:
+        names.append(snapshot.target.id.replace("_", " "))
+    return [n for n in names if n]
 
 
 class _Sink:

@@ -132,12 +132,15 @@ class ServerEngine:
         seed: int = 0,
         prefill: str = "",
         tag: str = "",
+        avoid: Sequence[str] = (),
+        keep: Sequence[str] = (),
     ) -> Generation:
         """One chat completion: streamed (SSE) when ``on_token`` is given, else one JSON reply.
 
-        ``prefill`` is not supported by the chat API and is ignored (see ``capabilities``).
+        ``prefill`` and ``avoid`` (with ``keep``) are not supported by the chat API and are
+        ignored (see ``capabilities``).
         """
-        del grammar, prefill  # a server compiles the schema itself
+        del grammar, prefill, avoid, keep  # a server compiles the schema itself
         t0 = time.monotonic()
         if self.down:
             return Generation(error=f"server down ({self.down_reason})", finish="error")

@@ -68,7 +68,9 @@ def test_a_server_engine_says_what_it_cannot_do_and_keeps_the_methods() -> None:
 def test_the_local_engine_has_every_engine_member() -> None:
     missing = sorted(_members(Engine) - set(dir(LocalEngine)))
     assert not missing, missing
-    assert LocalEngine.capabilities == EngineCapabilities(prefill=True, prefetch=True, choose=True, grammar=True)
+    assert LocalEngine.capabilities == EngineCapabilities(
+        prefill=True, prefetch=True, choose=True, grammar=True, avoid=True
+    )
 
 
 def test_the_model_layers_have_every_layer_member() -> None:
