@@ -62,7 +62,9 @@ class NarrationRun:
     first_by_case: list[tuple[str, str, float]] = field(default_factory=list)  # (frame, situation, first token)
 
 
-def run_narrations(backend: Any, quick: bool = False) -> NarrationRun:
+def run_narrations(
+    backend: Any, quick: bool = False, verbose: bool = False, frames: Sequence[Frame] = tuple(Frame), pairs: int = 2
+) -> NarrationRun:
     """Narrate every case of :func:`bench.language.narration_cases` in every frame (the bench's acceptance set)."""
     from bench.language import NARRATION_SITUATIONS, narration_cases
 
@@ -71,12 +73,16 @@ def run_narrations(backend: Any, quick: bool = False) -> NarrationRun:
     run = NarrationRun()
     worlds = [load_world("bookstore")] if quick else [load_world("bookstore"), load_world("small_house")]
     situations = NARRATION_SITUATIONS[:6] if quick else NARRATION_SITUATIONS
-    for frame in Frame:
+    for frame in frames:
         accepted = total = 0
         cold = True  # the frame's first line evaluates the frame prompt: not a first-token case
         refused = run.rejections.setdefault(frame.value, [])
+        # The frame's prompt evaluated first, with no deadline: a cold prompt on a loaded
+        # machine may take longer than a line's timeout, and acceptance is about the words.
+        narrator.warm(frame, narration_cases(worlds[0], situations[:1], pairs=1)[0][1])
+        engine.wait_idle(600.0)
         for world in worlds:
-            for sit, snap, decision in narration_cases(world, situations, pairs=1 if quick else 2):
+            for sit, snap, decision in narration_cases(world, situations, pairs=1 if quick else pairs):
                 if sit == "arrived":
                     # As a session does while the robot drives there (Session._narration_loop).
                     narrator.anticipate(sit, frame, snap)
@@ -86,6 +92,11 @@ def run_narrations(backend: Any, quick: bool = False) -> NarrationRun:
                 accepted += utt.source == "llm"
                 if utt.rejected:
                     refused.append((world.name, sit, utt.source, list(utt.rejected)))
+                if verbose:
+                    why = "; ".join(r for _, r in utt.rejected)
+                    print(
+                        f"{frame.value[:4]} {world.name[:5]} {sit:<20} {utt.source:<8} {utt.text!r} {why}", flush=True
+                    )
                 # The first attempt only: a retry finds its prompt evaluated already.
                 gen = narrator.last[0] if narrator.last else None
                 if gen is not None and gen.first_token_s is not None and gen.tokens > 1 and not cold:
@@ -138,7 +149,18 @@ def session_variety(quick: bool = False, llm: str = "embedded") -> list[Figure]:
     scenarios = VARIETY_SCENARIOS[:1] if quick else VARIETY_SCENARIOS
     figs = []
     for frame in Frame:
-        sessions = [[x["text"] for x in session_lines(s, frame.value, llm)] for s in scenarios]
+        sessions = []
+        for s in scenarios:
+            robot = session_lines(s, frame.value, llm)
+            sessions.append([x["text"] for x in robot])
+            model = sum(x.get("source") == "llm" for x in robot)
+            print(
+                f"# {s} {frame.value}: {model}/{len(robot)} model lines, distinct 2-grams "
+                f"{distinct_ngrams(sessions[-1], 2):.3f}, 3-grams {distinct_ngrams(sessions[-1], 3):.3f}",
+                flush=True,
+            )
+            for x in robot:
+                print(f"#   [{x.get('source')}] {x['text']}", flush=True)
         lines = sum(len(s) for s in sessions)
         for n in (2, 3):
             ratio = statistics.mean(distinct_ngrams(s, n) for s in sessions)
@@ -169,6 +191,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true")
     p.add_argument("--rejections", action="store_true", help="print every line the guard refused, and why")
     p.add_argument("--variety", action="store_true", help="also play the scripted sessions (distinct n-grams)")
+    p.add_argument("--frames", default=",".join(Frame), help="the frames to narrate in (comma-separated)")
+    p.add_argument("--pairs", type=int, default=2, help="snapshot pairs per world (2: the bench's 40 lines a frame)")
+    p.add_argument("--no-acceptance", action="store_true", help="skip the acceptance set")
     args = p.parse_args(argv)
     with (
         tempfile.TemporaryDirectory(prefix="mentalist-bench-cache-") as cache,
@@ -177,7 +202,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         backend = make_backend("embedded", decision_timeout=60.0, narration_timeout=60.0)
         backend.narrator.wait_cold = True
         try:
-            run = run_narrations(backend, args.quick)
+            frames = [Frame(f) for f in args.frames.split(",")] if not args.no_acceptance else []
+            run = run_narrations(backend, args.quick, args.rejections, frames, args.pairs)
         finally:
             backend.close()
     figs = narration_figures(run)

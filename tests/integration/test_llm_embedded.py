@@ -37,10 +37,11 @@ from core.language.llm.prompts import (
     narrator_prompt,
     parse_decision,
 )
+from core.language.llm.variety import NGRAM
 from core.language.rules.interpreter import RulesInterpreter
 from core.language.rules.narrator import RulesNarrator
 from core.language.semantic.dialogue import GroundedInterpreter
-from core.language.types import QUERIES, SITUATIONS, Decision, Frame
+from core.language.types import QUERIES, SITUATIONS, Decision, Frame, narration_rng
 from tests.conftest import world
 
 # The model tests share one worker (make test runs -n 2 --dist loadgroup): two model
@@ -118,6 +119,19 @@ def test_llm_settings_cover_every_situation_and_fact():
         Frame(frame)
         for sit in leads:
             assert sit.removesuffix("_active").removesuffix("_idle") in SITUATIONS
+
+
+def test_every_lead_speaks_in_its_frame():
+    # A lead is said as it is: none may carry a word its frame forbids (a teleological "I think").
+    moving, _ = sample_snapshots(world("bookstore"))[0]
+    for frame, leads in llm_settings()["leads"].items():
+        for situation, options in leads.items():
+            options = [options] if isinstance(options, str) else options
+            assert options and all(isinstance(o, str) and o.strip() for o in options), (frame, situation)
+            assert len(set(options)) == len(options), (frame, situation)
+            for lead in options:
+                problems = audit_utterance(lead.replace("{mentioned}", "the pool"), frame, moving).problems
+                assert not [p for p in problems if " words " in p], (frame, lead, problems)
 
 
 def test_guard_accepts_what_the_rules_narrator_says():
@@ -368,6 +382,40 @@ def test_narration_is_guarded_in_every_frame(backend):
                 assert utt.rejected and all(why for _, why in utt.rejected), utt.rejected
         counts[frame.value] = f"{accepted}/{len(cases)}"
     print("\nguard acceptance:", counts)
+
+
+def _runs(engine: LocalEngine, text: str, n: int = NGRAM) -> set[tuple[str, ...]]:
+    """The word runs of ``text`` that the no-repeat rule looks at: n tokens ending in a word, no digit."""
+    pieces = [engine.llama.detokenize([t]).decode("utf-8", "replace") for t in engine.tokenize(text)]
+    return {
+        tuple(pieces[i : i + n])
+        for i in range(len(pieces) - n + 1)
+        if not any(c.isdigit() for p in pieces[i : i + n] for c in p) and any(c.isalpha() for c in pieces[i + n - 1])
+    }
+
+
+@needs_model
+@pytest.mark.slow
+def test_a_session_stream_keeps_a_line_from_repeating_the_last_ones(backend):
+    narrator = backend.narrator
+    moving, _ = sample_snapshots(world("bookstore"))[0]
+    names = {moving.target.name, *moving.places}
+
+    def lines(stream: random.Random) -> list[str]:
+        said = [narrator.narrate("answer_position", Frame.INTENTIONAL, moving, None, stream) for _ in range(3)]
+        assert all(u.source == "llm" for u in said), [(u.text, u.rejected) for u in said]
+        return [u.text for u in said]
+
+    plain = lines(random.Random(3))  # no window: the same question gets the same words
+    assert plain[0] == plain[1] == plain[2]
+    stream = narration_rng(3)
+    varied = lines(stream)
+    assert list(stream.recent) == varied  # every line said is in the window
+    for earlier, later in ((0, 1), (0, 2), (1, 2)):
+        shared = _runs(backend.engines[0], varied[earlier]) & _runs(backend.engines[0], varied[later])
+        # Only runs of names may come back (a name is said as it is).
+        assert all(any(n in "".join(run) for n in names) for run in shared), (varied, shared)
+    assert lines(narration_rng(3)) == varied  # the same seed, the same lines
 
 
 @needs_model

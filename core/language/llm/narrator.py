@@ -4,8 +4,8 @@
 editable files (``prompts/llm_narrator_FRAME.txt``), the facts go in as lines with
 the numbers already formatted (:func:`~core.language.llm.prompts.narration_user_turn`),
 and every finished text passes the guard (:func:`~core.language.llm.guard.guard`)
-or is refused: one retry, then the rules narrator's line. Refused generations are
-kept in ``Utterance.rejected``. Every call has a deadline; any failure gives the
+or is refused: retries (another opening first), then the rules narrator's line.
+Refused generations are kept in ``Utterance.rejected``. Every call has a deadline; any failure gives the
 rules' line for that call and a notice.
 """
 
@@ -54,7 +54,7 @@ class LLMNarrator:
         *,
         timeout: float = 8.0,
         first_token_timeout: float | None = None,
-        retries: int = 1,
+        retries: int = 2,
         max_tokens: int = 60,
         temperatures: Sequence[float] = (0.0, 0.7),
         notices: Notices | None = None,
@@ -198,7 +198,9 @@ class LLMNarrator:
             return replace(fallback, source="fallback", rejected=(("", "warming up (its prompt is being evaluated)"),))
         active = snapshot.target is not None and snapshot.nav.status in ACTIVE_STATUSES
         fields = snapshot_fields(snapshot, decision, random.Random(0))
-        lead = self.lead(situation, frame, active, fields, recent, seed)
+        leads = self.leads(situation, frame, active, fields)
+        lead = choose_lead(leads, recent, seed)
+        tried = [lead]
         # The recent lines' wording is not said again, but for the facts: numbers and names.
         avoid = recent if self.engine.capabilities.avoid else ()
         keep = [*snapshot.places, *_names(snapshot, fields)]
@@ -213,14 +215,21 @@ class LLMNarrator:
                 break
             if attempt and on_reset is not None:
                 on_reset()
+            temperature = self.temperatures[min(attempt, len(self.temperatures) - 1)]
+            untried = [x for x in leads if x not in tried]
+            if attempt and untried:
+                # Another opening, greedily: a fresh start fails less than the same one sampled.
+                lead = choose_lead(untried, recent, seed + attempt)
+                tried.append(lead)
+                temperature = self.temperatures[0]
             if lead and on_token is not None:
                 on_token(lead)
             sink = _Sink(snapshot, on_token, lead)
             called = time.monotonic() - t0
             gen = self.engine.generate(
                 messages,
-                max_tokens=self.max_tokens,
-                temperature=self.temperatures[min(attempt, len(self.temperatures) - 1)],
+                max_tokens=int(llm_settings()["situations"][situation].get("max_tokens", self.max_tokens)),
+                temperature=temperature,
                 stop=self.STOP,
                 on_token=sink,
                 timeout=max(0.1, left),
