@@ -194,6 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--frames", default=",".join(Frame), help="the frames to narrate in (comma-separated)")
     p.add_argument("--pairs", type=int, default=2, help="snapshot pairs per world (2: the bench's 40 lines a frame)")
     p.add_argument("--no-acceptance", action="store_true", help="skip the acceptance set")
+    p.add_argument("--one-session", action="store_true", help="variety: the bookstore's session only (as --quick)")
     args = p.parse_args(argv)
     with (
         tempfile.TemporaryDirectory(prefix="mentalist-bench-cache-") as cache,
@@ -208,7 +209,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             backend.close()
     figs = narration_figures(run)
     if args.variety:
-        figs += session_variety(args.quick)
+        figs += session_variety(args.quick or args.one_session)
     if args.rejections:
         _print_rejections(run)
         print()
