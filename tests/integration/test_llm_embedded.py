@@ -406,11 +406,11 @@ def test_a_session_stream_keeps_a_line_from_repeating_the_last_ones(backend):
         assert all(u.source == "llm" for u in said), [(u.text, u.rejected) for u in said]
         return [u.text for u in said]
 
-    plain = lines(random.Random(3))  # no window: the same question gets the same words
-    assert plain[0] == plain[1] == plain[2]
     stream = narration_rng(3)
     varied = lines(stream)
     assert list(stream.recent) == varied  # every line said is in the window
+    leads = narrator.leads("answer_position", Frame.INTENTIONAL)
+    assert len(leads) >= 3 and len({next(x for x in leads if t.startswith(x)) for t in varied}) == 3  # 3 openings
     for earlier, later in ((0, 1), (0, 2), (1, 2)):
         shared = _runs(backend.engines[0], varied[earlier]) & _runs(backend.engines[0], varied[later])
         # Only runs of names may come back (a name is said as it is).

@@ -36,6 +36,7 @@ from core.nav.status import ACTIVE_STATUSES
 CANCELED = "canceled"  # the reason recorded for a narration a new command superseded
 NARRATE = "narrate"  # the engine job tag of a narration: one engine may serve both layers
 MIN_RETRY_S = 1.0  # a retry needs at least this much of the narration's budget
+LATE_RETRY_S = 5.0  # a second retry only while the line has taken less than this (a slow line is worse)
 
 
 class LLMNarrator:
@@ -212,6 +213,9 @@ class LLMNarrator:
             left = end - time.monotonic()
             if attempt and left < MIN_RETRY_S:
                 rejected.append(("", f"no time left for a retry ({left:.1f} s)"))
+                break
+            if attempt > 1 and time.monotonic() - t0 > LATE_RETRY_S:
+                rejected.append(("", f"too late for another retry ({time.monotonic() - t0:.1f} s)"))
                 break
             if attempt and on_reset is not None:
                 on_reset()
