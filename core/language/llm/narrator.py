@@ -4,8 +4,8 @@
 editable files (``prompts/llm_narrator_FRAME.txt``), the facts go in as lines with
 the numbers already formatted (:func:`~core.language.llm.prompts.narration_user_turn`),
 and every finished text passes the guard (:func:`~core.language.llm.guard.guard`)
-or is refused: one retry, then the rules narrator's line. Refused generations are
-kept in ``Utterance.rejected``. Every call has a deadline; any failure gives the
+or is refused: retries (another opening first), then the rules narrator's line.
+Refused generations are kept in ``Utterance.rejected``. Every call has a deadline; any failure gives the
 rules' line for that call and a notice.
 """
 
@@ -27,14 +27,16 @@ from core.language.llm.prompts import (
     narrator_prompt,
     skip_cold,
 )
+from core.language.llm.variety import choose_lead
 from core.language.notices import Notices
 from core.language.rules.narrator import RulesNarrator, snapshot_fields
-from core.language.types import Decision, Frame, Snapshot, Utterance
+from core.language.types import Decision, Frame, NarrationStream, Snapshot, Utterance
 from core.nav.status import ACTIVE_STATUSES
 
 CANCELED = "canceled"  # the reason recorded for a narration a new command superseded
 NARRATE = "narrate"  # the engine job tag of a narration: one engine may serve both layers
 MIN_RETRY_S = 1.0  # a retry needs at least this much of the narration's budget
+LATE_RETRY_S = 5.0  # a second retry only while the line has taken less than this (a slow line is worse)
 
 
 class LLMNarrator:
@@ -53,13 +55,14 @@ class LLMNarrator:
         *,
         timeout: float = 8.0,
         first_token_timeout: float | None = None,
-        retries: int = 1,
+        retries: int = 2,
         max_tokens: int = 60,
         temperatures: Sequence[float] = (0.0, 0.7),
         notices: Notices | None = None,
         rules: RulesNarrator | None = None,
         label: str = "language model",
         wait_cold: bool = False,
+        avoid_recent: bool = True,
     ) -> None:
         self.engine = engine
         self.wait_cold = wait_cold  # see LLMInterpreter
@@ -71,6 +74,8 @@ class LLMNarrator:
         self.notices = notices or Notices()
         self.rules = rules or RulesNarrator()
         self.label = label
+        # Keep a line's wording away from the session's recent lines (core.language.llm.variety).
+        self.avoid_recent = avoid_recent
         self.last: list[Generation] = []  # the model calls of the last narration (for benchmarks)
 
     def messages(
@@ -80,20 +85,40 @@ class LLMNarrator:
         frame = Frame(frame)
         return narrator_prompt(frame).messages(narration_user_turn(situation, frame, snapshot, decision))
 
-    def lead(
+    def leads(
         self, situation: str, frame: Frame | str, active: bool = False, fields: Mapping[str, str] | None = None
-    ) -> str:
-        """The words the reply starts with (``prompts/llm.toml`` [leads]); empty for a server."""
+    ) -> list[str]:
+        """The words a reply may start with (``prompts/llm.toml`` [leads]: one or a list); none for a server.
+
+        With ``fields``, each lead filled in; a lead naming a field that ``fields`` lacks is left out.
+        """
         if not self.engine.capabilities.prefill:
-            return ""
+            return []
         leads = llm_settings().get("leads", {}).get(Frame(frame).value, {})
         state = "active" if active else "idle"
-        lead = str(leads.get(f"{situation}_{state}", leads.get(situation, "")))
-        if fields is not None and PLACEHOLDER.search(lead):
-            if not set(PLACEHOLDER.findall(lead)) <= fields.keys():
-                return ""
-            lead = lead.format_map(fields)
-        return lead
+        found = leads.get(f"{situation}_{state}", leads.get(situation, ""))
+        out = []
+        for lead in [found] if isinstance(found, str) else list(found):
+            if fields is not None and PLACEHOLDER.search(lead):
+                if not set(PLACEHOLDER.findall(lead)) <= fields.keys():
+                    continue
+                lead = lead.format_map(fields)
+            if lead:
+                out.append(str(lead))
+        return out
+
+    def lead(
+        self,
+        situation: str,
+        frame: Frame | str,
+        active: bool = False,
+        fields: Mapping[str, str] | None = None,
+        recent: Sequence[str] = (),
+        seed: int = 0,
+    ) -> str:
+        """The words the reply starts with: one of :meth:`leads` no line of ``recent`` started with
+        (:func:`~core.language.llm.variety.choose_lead`); empty for a server."""
+        return choose_lead(self.leads(situation, frame, active, fields), recent, seed)
 
     def warm(self, frame: Frame | str, snapshot: Snapshot) -> None:
         """Evaluate the frame's prompt prefix in the background (an in-process model), so the first line is fast."""
@@ -139,14 +164,22 @@ class LLMNarrator:
         # keeps the narration random stream the same whatever the model does.
         fallback = self.rules.narrate(situation, frame, snapshot, decision, rng)
         seed = (rng or random.Random()).randrange(1 << 30)
+        stream = rng if isinstance(rng, NarrationStream) else None
+        recent = tuple(stream.recent) if stream is not None and self.avoid_recent else ()
         self.last = []
         if situation in llm_settings().get("rules_only", ()):
-            return fallback
-        try:
-            utt = self._generate(situation, frame, snapshot, decision, fallback, seed, on_token, on_reset, t0)
-        except Exception as exc:  # a broken engine must not silence the robot
-            utt = replace(fallback, source="fallback", rejected=(("", f"engine error: {exc}"),))
-        return replace(utt, line_s=time.monotonic() - t0)
+            utt = fallback
+        else:
+            try:
+                utt = self._generate(
+                    situation, frame, snapshot, decision, fallback, seed, recent, on_token, on_reset, t0
+                )
+            except Exception as exc:  # a broken engine must not silence the robot
+                utt = replace(fallback, source="fallback", rejected=(("", f"engine error: {exc}"),))
+            utt = replace(utt, line_s=time.monotonic() - t0)
+        if stream is not None:
+            stream.said(utt.text)
+        return utt
 
     def _generate(
         self,
@@ -156,6 +189,7 @@ class LLMNarrator:
         decision: Decision | None,
         fallback: Utterance,
         seed: int,
+        recent: Sequence[str],
         on_token: Callable[[str], None] | None,
         on_reset: Callable[[], None] | None,
         t0: float,
@@ -164,7 +198,13 @@ class LLMNarrator:
         if skip_cold(self.engine, messages, self.wait_cold, self.notices, self.label):
             return replace(fallback, source="fallback", rejected=(("", "warming up (its prompt is being evaluated)"),))
         active = snapshot.target is not None and snapshot.nav.status in ACTIVE_STATUSES
-        lead = self.lead(situation, frame, active, snapshot_fields(snapshot, decision, random.Random(0)))
+        fields = snapshot_fields(snapshot, decision, random.Random(0))
+        leads = self.leads(situation, frame, active, fields)
+        lead = choose_lead(leads, recent, seed)
+        tried = [lead]
+        # The recent lines' wording is not said again, but for the facts: numbers and names.
+        avoid = recent if self.engine.capabilities.avoid else ()
+        keep = [*snapshot.places, *_names(snapshot, fields)]
         rejected: list[tuple[str, str]] = []
         first: float | None = None
         # ``timeout`` bounds the whole narration, retry included: the session waits for one line.
@@ -174,16 +214,26 @@ class LLMNarrator:
             if attempt and left < MIN_RETRY_S:
                 rejected.append(("", f"no time left for a retry ({left:.1f} s)"))
                 break
+            if attempt > 1 and time.monotonic() - t0 > LATE_RETRY_S:
+                rejected.append(("", f"too late for another retry ({time.monotonic() - t0:.1f} s)"))
+                break
             if attempt and on_reset is not None:
                 on_reset()
+            temperature = self.temperatures[min(attempt, len(self.temperatures) - 1)]
+            untried = [x for x in leads if x not in tried]
+            if attempt and untried:
+                # Another opening, greedily: a fresh start fails less than the same one sampled.
+                lead = choose_lead(untried, recent, seed + attempt)
+                tried.append(lead)
+                temperature = self.temperatures[0]
             if lead and on_token is not None:
                 on_token(lead)
             sink = _Sink(snapshot, on_token, lead)
             called = time.monotonic() - t0
             gen = self.engine.generate(
                 messages,
-                max_tokens=self.max_tokens,
-                temperature=self.temperatures[min(attempt, len(self.temperatures) - 1)],
+                max_tokens=int(llm_settings()["situations"][situation].get("max_tokens", self.max_tokens)),
+                temperature=temperature,
                 stop=self.STOP,
                 on_token=sink,
                 timeout=max(0.1, left),
@@ -194,6 +244,8 @@ class LLMNarrator:
                 seed=seed + attempt,
                 prefill=lead,
                 tag=NARRATE,
+                avoid=avoid,
+                keep=keep,
             )
             self.last.append(gen)
             if first is None and gen.first_token_s is not None:
@@ -219,6 +271,14 @@ class LLMNarrator:
     def cancel(self) -> None:
         """Cancel the running narration: it returns the rules' line with a ``canceled`` rejection."""
         self.engine.cancel(NARRATE)
+
+
+def _names(snapshot: Snapshot, fields: Mapping[str, str]) -> list[str]:
+    """The names a line may say as they are: the target's and the place the user asked for."""
+    names = [fields.get("target_name", ""), fields.get("mentioned", ""), fields.get("world", "")]
+    if snapshot.target is not None:
+        names.append(snapshot.target.id.replace("_", " "))
+    return [n for n in names if n]
 
 
 class _Sink:
