@@ -12,20 +12,10 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import sync_playwright
 
+from tests.browser import CHROMIUM, CHROMIUM_ARGS
 from tests.study_build import reference
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("study")]
-CHROMIUM = "/usr/bin/chromium"
-# Without the networking flags Chromium floods the closed network with refused connections.
-FLAGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 PLAY_ALL = """async () => {
   const out = [];
@@ -78,7 +68,7 @@ def test_every_video_plays_and_every_track_loads(served: tuple[str, Path], tmp_p
     requests: list[str] = []
     with sync_playwright() as pw:
         browser = pw.chromium.launch_persistent_context(
-            str(tmp_path / "profile"), executable_path=CHROMIUM, args=FLAGS, headless=True
+            str(tmp_path / "profile"), executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True
         )
         try:
             page = browser.new_page()

@@ -11,21 +11,12 @@ from sqlalchemy import select
 
 from bench.study_support import Server
 from core.study.db import Database, Event, Participant, Response
+from tests.browser import CHROMIUM, CHROMIUM_ARGS
 
 from .conftest import TOKEN
 
 pytestmark = pytest.mark.slow
 
-# See ../shared/reference/stack-notes.md: without the networking flags Chromium floods the closed network.
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 CUES = re.compile(r"intentional|teleological|mechanistic|\bbare\b|plan_view|front_view|attention", re.I)
 
 
@@ -33,7 +24,7 @@ def test_a_participant_in_chromium_watches_rates_and_is_stored(set_dir: Path, tm
     db_url = f"sqlite:///{tmp_path / 'study.db'}"
     requests: list[str] = []
     with Server(set_dir, db_url, TOKEN) as server, sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path="/usr/bin/chromium", headless=True, args=CHROMIUM_ARGS)
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
         try:
             page = browser.new_page()
             page.set_default_timeout(90_000)  # the machine may be busy: a slow step is not a failure
