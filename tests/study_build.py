@@ -11,18 +11,20 @@ from pathlib import Path
 
 STUDY = Path(__file__).parent / "data" / "small_study.toml"
 BUILD_DIR = ".build"
+# Short segments: every test video (25 to 40 s at 4 fps) is cut into several, and joined.
+SEGMENT = 24
 
 
 @functools.cache
 def reference() -> tuple[Path, dict]:
-    """The test study built with 2 local workers: (its folder, the build summary)."""
+    """The test study built with 2 local workers, its videos in SEGMENT-frame segments: (its folder, the summary)."""
     from core.stimuli.study.build import build
     from core.stimuli.study.design import load_study
 
     root = Path(tempfile.mkdtemp(prefix="mentalist-test-study-"))
     atexit.register(shutil.rmtree, root, ignore_errors=True)
     out = root / "ref"
-    return out, build(load_study(STUDY), out, workers=2)
+    return out, build(load_study(STUDY), out, workers=2, segment_frames=SEGMENT)
 
 
 def item_files(out: Path) -> dict[str, str]:

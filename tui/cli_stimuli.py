@@ -61,8 +61,10 @@ def cmd_build(args: argparse.Namespace) -> int:
     from core.stimuli.study.build import STAGES, AuditError, BuildError, build, check_backend
     from core.stimuli.study.design import StudyError, load_study
 
-    if args.workers < 1:
+    if args.workers is not None and args.workers < 1:
         return _usage(f"--workers must be at least 1, got {args.workers}")
+    if args.segment_frames < 1:
+        return _usage(f"--segment-frames must be at least 1, got {args.segment_frames}")
     try:
         study = load_study(args.study)
         check_backend(args.llm or study.llm)
@@ -70,7 +72,15 @@ def cmd_build(args: argparse.Namespace) -> int:
         return _usage(str(exc))
     try:
         with _StageBars(STAGES, quiet=args.quiet) as bars:
-            summary = build(study, Path(args.out), workers=args.workers, ray=args.ray, llm=args.llm, progress=bars)
+            summary = build(
+                study,
+                Path(args.out),
+                workers=args.workers,
+                ray=args.ray,
+                llm=args.llm,
+                progress=bars,
+                segment_frames=args.segment_frames,
+            )
     except AuditError as exc:
         print(f"mentalist: the build of {args.study} failed the audit; no manifest was written", file=sys.stderr)
         for line in exc.failures:
@@ -113,12 +123,22 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     """Add ``stimuli build`` and ``stimuli check`` to the ``mentalist`` command line."""
+    from core.stimuli.study import SEGMENT_FRAMES
+
     p = sub.add_parser("stimuli", help="a study file into a counterbalanced, audited stimulus set (build, check)")
     inner = p.add_subparsers(dest="stimuli_command", required=True)
     b = inner.add_parser("build", help="simulate, narrate, render and audit every item of a study")
     b.add_argument("study", help="the study file (e.g. studies/paper.toml)")
     b.add_argument("--out", required=True, help="output folder (a second build skips what is built)")
-    b.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    b.add_argument("--workers", type=int, help="worker processes, a core each (default: one per core)")
+    b.add_argument(
+        "--segment-frames",
+        type=int,
+        default=SEGMENT_FRAMES,
+        metavar="N",
+        help=f"a video's frames per render job (default {SEGMENT_FRAMES}): a long video is cut into segments "
+        "rendered side by side and joined without re-encoding",
+    )
     b.add_argument("--ray", metavar="ADDRESS", help="run the jobs on a Ray cluster: local, or an address (ray://...)")
     b.add_argument("--llm", help="override the study's backend: rules | embedded | gguf:PATH | openai:URL#MODEL")
     b.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from fractions import Fraction
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -133,4 +134,48 @@ class VideoWriter:
         self.close()
 
 
-__all__ = ["VideoWriter", "x264_asm", "yuv_size"]
+def concat_mp4(parts: Sequence[bytes], path: str | Path) -> int:
+    """Join MP4 segments written by :class:`VideoWriter` (same size and fps) into one MP4 at ``path``.
+
+    The packets are copied, not re-encoded: each segment starts with a key frame and every
+    segment's encoder had the same settings, so the joined stream decodes as the frames of the
+    segments one after another. The timestamps of each segment are shifted by the length of
+    those before it (its decoding delay is the same as theirs, so decoding times stay in order).
+    Returns the number of frames.
+    """
+    import io
+
+    import av
+
+    out = av.open(str(path), mode="w", format="mp4", options={"movflags": "+faststart"})
+    stream: Any = None
+    frames = 0
+    try:
+        for k, data in enumerate(parts):
+            with av.open(io.BytesIO(data), mode="r") as src:
+                video = src.streams.video[0]
+                rate = video.average_rate or video.guessed_rate
+                if rate is None or video.time_base is None:
+                    raise ValueError(f"segment {k}: no frame rate in the MP4")
+                per_frame = 1 / (Fraction(rate) * video.time_base)
+                if per_frame.denominator != 1:
+                    raise ValueError(f"segment {k}: a frame is not a whole number of time-base ticks")
+                if stream is None:
+                    stream = out.add_stream_from_template(video)
+                shift = frames * int(per_frame)
+                count = 0
+                for packet in src.demux(video):
+                    if packet.dts is None:  # the demuxer's empty flush packet
+                        continue
+                    packet.pts += shift
+                    packet.dts += shift
+                    packet.stream = stream
+                    out.mux(packet)
+                    count += 1
+                frames += count
+    finally:
+        out.close()
+    return frames
+
+
+__all__ = ["VideoWriter", "concat_mp4", "x264_asm", "yuv_size"]

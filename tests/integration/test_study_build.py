@@ -22,10 +22,11 @@ from core.stimuli.study.check import check
 from core.stimuli.study.design import load_study
 from core.stimuli.study.items import BUILD_DIR
 from core.stimuli.study.lists import make_lists
-from tests.study_build import STUDY, item_files, reference
+from tests.study_build import SEGMENT, STUDY, item_files, reference
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("study")]
+CLI_BUILD = [sys.executable, "-m", "tui.cli", "stimuli", "build"]
 
 
 @pytest.fixture(scope="module")
@@ -60,10 +61,19 @@ def test_layout_manifest_and_every_file_hashed(ref: tuple[Path, dict]) -> None:
     ]
     assert summary["built"] == {"simulate": 2, "narrate": 4, "render": 6}
     for task in manifest["tasks"]:
-        with av.open(str(out / task["id"] / "plan_view.mp4")) as c:
-            frames = sum(1 for _ in c.decode(video=0))
-        assert frames == round(task["duration"] * study.fps) > 20
+        for view in ("plan_view.mp4", "front_view.mp4"):
+            with av.open(str(out / task["id"] / view)) as c:
+                frames = sum(1 for _ in c.decode(video=0))
+            assert frames == round(task["duration"] * study.fps) > 2 * SEGMENT
         assert task["timeouts"] == []
+    # Each video was rendered in segments of at most SEGMENT frames, joined, and the parts dropped.
+    log = [json.loads(line) for line in (out / BUILD_DIR / "log.jsonl").read_text().splitlines()]
+    parts = [n["node"] for n in log[0]["nodes"] if "@" in n["node"]]
+    assert {p.split("@")[0] for p in parts} == {f"render {t}/{v}" for t in ("table", "cash") for v in ("plan", "front")}
+    for name in parts:
+        a, b = map(int, name.split("@")[1].split("-"))
+        assert 0 < b - a <= SEGMENT
+    assert not list((out / BUILD_DIR).rglob("*.mp4")) and not list((out / BUILD_DIR / "stamps").glob("*@*"))
 
 
 def test_lists_csv_is_the_counterbalanced_design(ref: tuple[Path, dict]) -> None:
@@ -145,7 +155,7 @@ def test_the_build_fails_naming_item_and_line_when_a_line_fails_the_audit(
     doc["files"]["table/mechanistic/transcript.jsonl"] = hashlib.sha256(path.read_bytes()).hexdigest()
     stamp.write_text(json.dumps(doc))
     with pytest.raises(AuditError) as err:
-        build(load_study(STUDY), copy, workers=1)
+        build(load_study(STUDY), copy, workers=1, segment_frames=SEGMENT)
     (failure,) = err.value.failures
     assert failure.startswith(f"table/mechanistic: transcript.jsonl line {n + 1} (t={lines[n]['t']:.2f}): ")
     assert repr(lines[n]["text"]) in failure
@@ -159,7 +169,7 @@ def test_a_second_build_skips_everything_and_writes_nothing(ref: tuple[Path, dic
         return {p.relative_to(out).as_posix(): (p.stat().st_mtime_ns, p.stat().st_size) for p in out.rglob("*")}
 
     before, hashes = state(), item_files(out)
-    summary = build(load_study(STUDY), out, workers=2)
+    summary = build(load_study(STUDY), out, workers=2, segment_frames=SEGMENT)
     assert summary["built"] == {"simulate": 0, "narrate": 0, "render": 0}
     assert summary["skipped"] == {"simulate": 2, "narrate": 4, "render": 6}
     assert state() == before and item_files(out) == hashes
@@ -169,17 +179,18 @@ def test_a_killed_build_resumes_to_the_same_bytes_with_one_worker(ref: tuple[Pat
     out, _ = ref
     new = tmp_path / "killed"
     cmd = [sys.executable, "-m", "tui.cli", "stimuli", "build", str(STUDY), "--out", str(new), "--workers", "1"]
-    cmd.append("--quiet")
+    cmd += ["--segment-frames", str(SEGMENT), "--quiet"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     stamps = new / BUILD_DIR / "stamps"
     deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and len(list(stamps.glob("render-*"))) < 1:
+    while time.monotonic() < deadline and len(list(stamps.glob("render-*@*"))) < 1:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)  # the build and its pool worker, mid-way
     proc.wait()
-    done = {p.name for p in stamps.glob("*.json")}
-    assert done and len(done) < 12 and not (new / "manifest.json").exists()
-    summary = build(load_study(STUDY), new, workers=1)
+    segments = {p.name for p in stamps.glob("*@*.json")}  # parts of videos not joined yet
+    done = {p.name for p in stamps.glob("*.json")} - segments
+    assert segments and len(done) < 12 and not (new / "manifest.json").exists()
+    summary = build(load_study(STUDY), new, workers=1, segment_frames=SEGMENT)
     assert summary["skipped"]["simulate"] + summary["skipped"]["render"] + summary["skipped"]["narrate"] == len(done)
     assert item_files(new) == item_files(out)  # the same bytes as the 2-worker build
     assert not list(new.rglob(".*.part"))
@@ -190,7 +201,7 @@ def test_ray_build_on_a_local_cluster_is_byte_identical(ref: tuple[Path, dict], 
 
     out, _ = ref
     # ray="local": the build starts a real local cluster, ray.init(num_cpus=2, include_dashboard=False).
-    summary = build(load_study(STUDY), tmp_path / "ray", workers=2, ray="local")
+    summary = build(load_study(STUDY), tmp_path / "ray", workers=2, ray="local", segment_frames=SEGMENT)
     assert not ray.is_initialized()  # and stops it
     assert summary["built"] == {"simulate": 2, "narrate": 4, "render": 6}
     assert item_files(tmp_path / "ray") == item_files(out)
@@ -199,7 +210,7 @@ def test_ray_build_on_a_local_cluster_is_byte_identical(ref: tuple[Path, dict], 
 def test_cli_prints_a_json_summary_and_a_bar_per_stage(ref: tuple[Path, dict]) -> None:
     out, _ = ref
     run = subprocess.run(
-        [sys.executable, "-m", "tui.cli", "stimuli", "build", str(STUDY), "--out", str(out), "--json"],
+        [*CLI_BUILD, str(STUDY), "--out", str(out), "--json", "--segment-frames", str(SEGMENT)],
         capture_output=True,
         text=True,
         cwd=ROOT,
@@ -223,7 +234,7 @@ def test_burn_in_writes_each_explained_item_with_its_subtitles_drawn_in(ref: tup
     study_file.write_text(STUDY.read_text().replace('design = "between"', 'design = "between"\nburn_in = true'))
     copy = tmp_path / "set"
     shutil.copytree(out, copy)
-    summary = build(load_study(study_file), copy, workers=2)
+    summary = build(load_study(study_file), copy, workers=2, segment_frames=SEGMENT)
     # The behaviours, words and bare videos are the reference's: only the burned-in videos are new.
     assert summary["built"] == {"simulate": 0, "narrate": 0, "render": 8}
     manifest = json.loads((copy / "manifest.json").read_text())

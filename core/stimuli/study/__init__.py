@@ -7,3 +7,8 @@ folder per task with its videos, its words in every frame and subtitles, the lis
 (the work of one item), ``build`` (the driver, local pool), ``ray_pool`` (Ray), ``assemble``,
 ``preview`` and ``check``.
 """
+
+# A video's frames per render job (``stimuli build --segment-frames``): the longest job is a
+# segment, not a whole video. Here, not in ``build``, so the command line reads it without
+# loading the build's libraries.
+SEGMENT_FRAMES = 200

@@ -20,7 +20,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from core.stimuli.study import jobs
+from core.stimuli.study import SEGMENT_FRAMES, jobs
 from core.stimuli.study.design import Study, check_llm
 from core.stimuli.study.items import (
     BUILD_DIR,
@@ -50,17 +50,22 @@ class AuditError(BuildError):
         self.failures = failures
 
 
-def raster_threads(workers: int) -> str:
-    """Mesa llvmpipe threads for each of ``workers`` processes: the cores shared out, at least one.
+def default_workers() -> int:
+    """One worker per core."""
+    return max(1, os.cpu_count() or 1)
 
-    llvmpipe takes every core by default, so N rendering workers would run N x cores threads.
+
+def _worker_start() -> None:
+    """A pool worker's start: one core's worth of threads (a worker is a core).
+
+    Mesa's llvmpipe (the EGL renderer here) and OpenBLAS would otherwise each start a thread per
+    core in every worker; with the videos cut into segments the workers keep the cores busy
+    themselves. ``LP_NUM_THREADS`` set by the caller is kept.
     """
-    return str(max(1, (os.cpu_count() or 1) // max(1, workers)))
+    os.environ.setdefault("LP_NUM_THREADS", "1")  # read when Mesa loads: at the first front view
+    from threadpoolctl import threadpool_limits
 
-
-def _worker_start(threads: str) -> None:
-    """A pool worker's start: its share of the cores for the EGL renderer (before Mesa loads)."""
-    os.environ.setdefault("LP_NUM_THREADS", threads)
+    threadpool_limits(1)
 
 
 class LocalPool:
@@ -68,12 +73,7 @@ class LocalPool:
 
     def __init__(self, workers: int) -> None:
         self.workers = max(1, int(workers))
-        self._pool = cf.ProcessPoolExecutor(
-            self.workers,
-            mp_context=get_context("spawn"),
-            initializer=_worker_start,
-            initargs=(raster_threads(self.workers),),
-        )
+        self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"), initializer=_worker_start)
 
     def submit(self, node: Node, behaviour: dict[str, Any] | None) -> cf.Future:
         if node.stage == "simulate":
@@ -119,14 +119,23 @@ def _render_args(study: Study, what: str, renderer: str) -> dict[str, Any]:
 
 
 def task_nodes(
-    study: Study, task_id: str, behaviour_sha: str, model: ModelIdentity, renderer: str = "tiny"
+    study: Study,
+    task_id: str,
+    behaviour_sha: str,
+    model: ModelIdentity,
+    renderer: str = "tiny",
+    segment_frames: int = SEGMENT_FRAMES,
 ) -> list[Node]:
-    """The nodes made from one task's behaviour: its videos first (the longest jobs), then its words."""
+    """The nodes made from one task's behaviour: its videos first (the longest jobs), then its words.
+
+    A video's key holds ``segment_frames``: the cut of its segments is part of its bytes.
+    """
     nodes = []
     for what in [*(v for v in ("front", "plan") if v in study.views), "trajectory"]:
         name = jobs.RENDER_FILES[what]
         args = _render_args(study, what, renderer)
-        key = node_key("render", behaviour=behaviour_sha, **{**args, "size": list(study.size)})
+        cut = {"segment": segment_frames} if what != "trajectory" else {}
+        key = node_key("render", behaviour=behaviour_sha, **{**args, "size": list(study.size)}, **cut)
         nodes.append(Node(f"render {task_id}/{what}", "render", task_id, key, {name: f"{task_id}/{name}"}, args))
     for frame in study.frames:
         key = node_key("narrate", behaviour=behaviour_sha, frame=frame, model=model.to_dict())
@@ -137,7 +146,13 @@ def task_nodes(
 
 
 def burn_in_nodes(
-    study: Study, task_id: str, frame: str, behaviour_sha: str, transcript: Path, renderer: str = "tiny"
+    study: Study,
+    task_id: str,
+    frame: str,
+    behaviour_sha: str,
+    transcript: Path,
+    renderer: str = "tiny",
+    segment_frames: int = SEGMENT_FRAMES,
 ) -> list[Node]:
     """The study's ``burn_in`` videos of one explained item: each view with the frame's subtitles drawn in.
 
@@ -161,10 +176,32 @@ def burn_in_nodes(
             fps=study.fps,
             size=list(study.size),
             renderer=args.get("renderer"),
+            segment=segment_frames,
         )
         outputs = {name: f"{task_id}/{frame}/{name}"}
         nodes.append(Node(f"render {task_id}/{frame}/{what}", "render", task_id, key, outputs, args))
     return nodes
+
+
+def segment_nodes(video: Node, frames: int, segment_frames: int = SEGMENT_FRAMES) -> list[Node]:
+    """The render jobs of one video: a segment of at most ``segment_frames`` frames each.
+
+    Each writes its part under ``.build/segments/``; the driver joins them into the video's
+    file (:func:`core.stimuli.video.concat_mp4`) and stamps the video's node.
+    """
+    name = next(iter(video.outputs))
+    folder = f"{BUILD_DIR}/segments/{Path(video.stamp).stem}"
+    return [
+        Node(
+            f"{video.name}@{a}-{b}",
+            "render",
+            video.task,
+            node_key("segment", video=video.key, span=[a, b]),
+            {name: f"{folder}/{a:06d}-{b:06d}.mp4"},
+            {**video.args, "span": [a, b]},
+        )
+        for a, b in jobs.spans(frames, segment_frames)
+    ]
 
 
 def expected_sim_s(task: Any) -> float:
@@ -181,15 +218,18 @@ def build(
     study: Study,
     out: str | Path,
     *,
-    workers: int = 2,
+    workers: int | None = None,
     ray: str | None = None,
     llm: str | None = None,
     progress: Progress | None = None,
+    segment_frames: int = SEGMENT_FRAMES,
 ) -> dict[str, Any]:
     """Build ``study`` into ``out`` (see the module doc); returns the summary.
 
-    ``workers`` processes run the jobs (with ``ray``, the CPUs of a local cluster); ``ray`` is
-    ``local`` or a cluster address; ``llm`` overrides the study's backend.
+    ``workers`` processes run the jobs, one core each (default: one per core; with ``ray``, the
+    CPUs of a local cluster); ``ray`` is ``local`` or a cluster address; ``llm`` overrides the
+    study's backend. ``segment_frames``: a video's frames per render job (shorter segments
+    spread a long video over more workers; the cut is part of the videos' keys).
 
     Raises:
         AuditError: a robot line failed the audit (the items stay; no manifest is written).
@@ -200,6 +240,9 @@ def build(
 
     t_start = time.perf_counter()
     out = Path(out)
+    workers = default_workers() if workers is None else max(1, int(workers))
+    if segment_frames < 1:
+        raise BuildError(f"segment_frames must be at least 1, got {segment_frames}")
     if llm is not None:
         study = replace(study, llm=check_llm(llm, Path.cwd(), "--llm", "value"))
     model = model_identity(study.llm)
@@ -254,6 +297,9 @@ def build(
                 pool = LocalPool(workers)
         return pool
 
+    videos: dict[str, tuple[Node, list[Node], set[str]]] = {}  # a video's key -> it, its segments, those not done
+    segment_of: dict[str, str] = {}  # a segment's key -> its video's
+
     def run(children: list[Node], behaviour: dict[str, Any]) -> None:
         for child in children:
             if is_built(out, child):
@@ -261,9 +307,49 @@ def build(
                 tick(child.stage)
                 if child.stage == "narrate":
                     narrated(child)
+            elif child.stage == "render" and child.args["what"] != "trajectory":
+                frames = len(jobs.frame_times(float(behaviour["end"]), study.fps))
+                parts = segment_nodes(child, frames, segment_frames)
+                todo = {part.key for part in parts if not is_built(out, part)}
+                videos[child.key] = (child, parts, todo)
+                for part in parts:
+                    segment_of[part.key] = child.key
+                    if part.key in todo:
+                        pending[executor().submit(part, _render_input(behaviour))] = part
+                if not todo:
+                    joined(child.key)
             else:
                 data = _render_input(behaviour) if child.stage == "render" else behaviour
                 pending[executor().submit(child, data)] = child
+
+    def finished_node(node: Node, info: dict[str, Any], entry: dict[str, Any]) -> None:
+        counts["built"][node.stage] += 1
+        stage_s[node.stage] += float(entry.get("wall_s", 0.0))
+        log.append({"node": node.name, "key": node.key, **entry})
+        tick(node.stage)
+
+    def joined(video_key: str) -> None:
+        """All segments of a video are there: join them into its file, stamp it, drop them."""
+        from core.stimuli.video import concat_mp4
+
+        video, parts, _ = videos.pop(video_key)
+        t0 = time.perf_counter()
+        name = next(iter(video.outputs))
+        target = out / video.outputs[name]
+        tmp = target.with_name(f".{target.name}.joining")
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            frames = concat_mp4([(out / part.outputs[name]).read_bytes() for part in parts], tmp)
+            write_atomic(target, tmp.read_bytes())
+            tmp.unlink()
+            info = {"frames": frames, "duration": frames / study.fps}
+            stamp(out, video, info)
+            for part in parts:
+                (out / part.outputs[name]).unlink(missing_ok=True)
+                (out / part.stamp).unlink(missing_ok=True)
+        except (OSError, ValueError) as exc:
+            raise BuildError(f"{video.name}: cannot join its {len(parts)} segment(s): {exc}") from exc
+        finished_node(video, info, {"wall_s": time.perf_counter() - t0, "segments": len(parts)})
 
     def behaviour_ready(task_id: str) -> None:
         node = sims[task_id]
@@ -272,7 +358,7 @@ def build(
         from core.paths import sha256_file
 
         behaviour_sha[task_id] = sha256_file(path)
-        run(task_nodes(study, task_id, behaviour_sha[task_id], model, renderer), behaviour)
+        run(task_nodes(study, task_id, behaviour_sha[task_id], model, renderer, segment_frames), behaviour)
 
     def narrated(node: Node) -> None:
         """A frame's words are there: its burned-in videos can be made (the study's ``burn_in``)."""
@@ -280,7 +366,7 @@ def build(
             frame = node.args["frame"]
             transcript = out / node.outputs["transcript.jsonl"]
             run(
-                burn_in_nodes(study, node.task, frame, behaviour_sha[node.task], transcript, renderer),
+                burn_in_nodes(study, node.task, frame, behaviour_sha[node.task], transcript, renderer, segment_frames),
                 behaviours[node.task],
             )
 
@@ -308,10 +394,15 @@ def build(
                     stamp(out, node, result["info"])
                 except OSError as exc:
                     raise BuildError(f"{out}: cannot write {node.name}'s files: {exc}") from exc
-                counts["built"][node.stage] += 1
-                stage_s[node.stage] += float(result["log"].get("wall_s", 0.0))
-                log.append({"node": node.name, "key": node.key, **result["log"]})
-                tick(node.stage)
+                if node.key in segment_of:  # a part of a video: the video counts once it is joined
+                    video_key = segment_of.pop(node.key)
+                    stage_s["render"] += float(result["log"].get("wall_s", 0.0))
+                    log.append({"node": node.name, "key": node.key, **result["log"]})
+                    videos[video_key][2].discard(node.key)
+                    if not videos[video_key][2]:
+                        joined(video_key)
+                    continue
+                finished_node(node, result["info"], result["log"])
                 if node.stage == "simulate":
                     behaviour_ready(node.task)
                 elif node.stage == "narrate":
@@ -359,6 +450,8 @@ __all__ = [
     "build",
     "burn_in_nodes",
     "check_backend",
+    "default_workers",
+    "segment_nodes",
     "sim_node",
     "task_nodes",
 ]

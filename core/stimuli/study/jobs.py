@@ -15,6 +15,7 @@ item files; ``log`` holds wall-clock figures (times, model latencies) for the bu
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import tempfile
@@ -29,6 +30,7 @@ WALL_CLOCK_FIELDS = ("latency",)  # per-line fields measured in wall-clock time:
 RENDERS = ("plan", "front", "trajectory")
 RENDER_FILES = {"plan": "plan_view.mp4", "front": "front_view.mp4", "trajectory": "trajectory.png"}
 _BACKENDS: dict[str, Any] = {}  # one backend per model spec and process: a model loads once
+_CAMERAS: dict[tuple[str, int, int, str], Any] = {}  # one front camera per world, size and renderer
 
 
 def dumps(data: Any) -> bytes:
@@ -208,6 +210,41 @@ def _world(behaviour: dict[str, Any]) -> Any:
     return load_world(behaviour["world"])
 
 
+def front_camera(world: str, size: tuple[int, int], renderer: str) -> Any:
+    """This process's front camera in ``world`` at ``size``, made once: the segments of every
+    video a worker renders share its PyBullet client, EGL context and compiled shaders.
+
+    Its image is a function of the pose alone (:meth:`core.stimuli.render.FrontCamera.render`),
+    so what it drew for an earlier job does not change a later one's frames.
+    """
+    from core.stimuli.render import FrontCamera
+    from core.world import load_world
+
+    key = (world, int(size[0]), int(size[1]), renderer)
+    camera = _CAMERAS.get(key)
+    if camera is None:
+        camera = FrontCamera(load_world(world), key[1], key[2], renderer)
+        if camera.renderer != renderer:
+            camera.close()
+            raise RuntimeError(
+                f"the {renderer} renderer did not start in this worker ({camera.render_notice}); "
+                "its front view would differ from the other workers'"
+            )
+        _CAMERAS[key] = camera
+    return camera
+
+
+def spans(frames: int, most: int) -> list[list[int]]:
+    """A video of ``frames`` frames cut into segments of at most ``most``, as even as can be.
+
+    The cut depends on the video alone (never on the number of workers), so a set built by any
+    number of workers joins the same segments into the same bytes.
+    """
+    count = max(1, math.ceil(frames / max(1, most)))
+    bounds = [round(i * frames / count) for i in range(count + 1)]
+    return [[a, b] for a, b in itertools.pairwise(bounds)]
+
+
 def render(
     behaviour: dict[str, Any],
     what: str,
@@ -215,20 +252,26 @@ def render(
     size: tuple[int, int],
     renderer: str = "tiny",
     cues: list[Any] | None = None,
+    span: list[int] | None = None,
 ) -> dict[str, Any]:
     """One view's video of the whole session (``plan``, ``front``), or the ``trajectory`` figure.
 
     The front view is rendered at ``size`` itself by ``renderer`` (``egl`` or ``tiny``, chosen by
     the driver for every worker alike: a worker where it does not start fails the job rather than
     make other bytes). ``cues`` (start, end, text in video seconds): the video with them burned in.
+    ``span`` (first, end): only those frames of the video, a segment that
+    :func:`core.stimuli.video.concat_mp4` joins to the others (see :func:`spans`).
     """
     from core.stimuli.captions import Captions
-    from core.stimuli.render import FrontCamera, PlanRenderer, VideoWriter
+    from core.stimuli.render import PlanRenderer, VideoWriter
 
     t0 = time.perf_counter()
     world = _world(behaviour)
     times = frame_times(float(behaviour["end"]), fps)
     poses = _poses_at(behaviour, times)
+    first, stop = (int(span[0]), int(span[1])) if span is not None else (0, len(times))
+    if not 0 <= first < stop <= len(times):
+        raise ValueError(f"frames {first}..{stop} are not within the video's {len(times)}")
     targets = _targets(behaviour["events"])
     xy = {w.id: (w.pose.x, w.pose.y) for w in world.waypoints}
     plans = behaviour["plans"]
@@ -252,7 +295,8 @@ def render(
             trail = [(float(x), float(y)) for x, y, _ in poses]
             with VideoWriter(path, fps, size) as writer:
                 key, canvas, p = None, None, 0
-                for k, t in enumerate(times):
+                for k in range(first, stop):
+                    t = times[k]
                     while p < len(plans) and plans[p][0] <= t + 1e-9:
                         p += 1
                     target = next((xy.get(g) for a, b, g in targets if a <= t + 1e-9 <= b + 1e-9), None)
@@ -266,23 +310,27 @@ def render(
                     view.robot(img, *map(float, poses[k]))
                     writer.write(burned(np.asarray(img), k))
         elif what == "front":
-            camera = FrontCamera(world, size[0], size[1], renderer)
-            try:
-                if camera.renderer != renderer:
-                    raise RuntimeError(
-                        f"the {renderer} renderer did not start in this worker ({camera.render_notice}); "
-                        "its front view would differ from the other workers'"
-                    )
-                with VideoWriter(path, fps, size) as writer:
-                    for k, (x, y, yaw) in enumerate(poses):
-                        writer.write(burned(camera.render(float(x), float(y), float(yaw)), k))
-            finally:
-                camera.close()
+            camera = front_camera(behaviour["world"], size, renderer)
+            with VideoWriter(path, fps, size) as writer:
+                for k in range(first, stop):
+                    x, y, yaw = poses[k]
+                    writer.write(burned(camera.render(float(x), float(y), float(yaw)), k))
         else:
             raise ValueError(f"unknown render {what!r}: one of {', '.join(RENDERS)}")
         data = path.read_bytes()
-    info = {"frames": len(times) if what != "trajectory" else 1, "duration": len(times) / fps}
+    info = {"frames": stop - first if what != "trajectory" else 1, "duration": (stop - first) / fps}
     return {"files": {name: data}, "info": info, "log": {"wall_s": time.perf_counter() - t0}}
 
 
-__all__ = ["RENDERS", "RENDER_FILES", "dumps", "jsonl", "narrate", "read_behaviour", "render", "simulate"]
+__all__ = [
+    "RENDERS",
+    "RENDER_FILES",
+    "dumps",
+    "front_camera",
+    "jsonl",
+    "narrate",
+    "read_behaviour",
+    "render",
+    "simulate",
+    "spans",
+]

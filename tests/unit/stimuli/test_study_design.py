@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from pathlib import Path
@@ -107,11 +108,13 @@ def test_check_of_a_folder_that_is_not_a_set_exits_2(tmp_path: Path, capsys: pyt
     assert "no manifest.json" in err and "Traceback" not in err
 
 
-def test_render_workers_share_the_cores_out_for_llvmpipe() -> None:
-    import os
+def test_a_video_is_cut_into_segments_by_its_length_alone() -> None:
+    from core.stimuli.study.jobs import spans
 
-    from core.stimuli.study.build import raster_threads
-
-    cores = os.cpu_count() or 1
-    assert raster_threads(1) == str(cores)
-    assert raster_threads(cores) == "1" and raster_threads(4 * cores) == "1"
+    assert spans(1, 200) == [[0, 1]]
+    assert spans(200, 200) == [[0, 200]]
+    assert spans(201, 200) == [[0, 100], [100, 201]]
+    cut = spans(1266, 200)
+    assert len(cut) == 7 and cut[0][0] == 0 and cut[-1][1] == 1266
+    assert all(a[1] == b[0] for a, b in itertools.pairwise(cut))
+    assert max(b - a for a, b in cut) - min(b - a for a, b in cut) <= 1 and max(b - a for a, b in cut) <= 200
