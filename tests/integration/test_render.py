@@ -184,3 +184,27 @@ def test_burn_in_from_the_command_line_draws_the_subtitles_into_the_videos(sourc
         assert np.abs(bare[:100] - burned[:100]).mean() < 2, view
     with Image.open(out / "contact_sheet.png") as sheet:
         assert sheet.width == 2 * 320 + 24 and sheet.height >= 240
+
+
+def test_a_study_worker_that_moves_between_worlds_draws_each_as_a_fresh_process_would() -> None:
+    """A render worker keeps its front camera from one segment to the next, one camera at a time.
+
+    Two EGL clients alive in one process break the first one's images once the second exists,
+    which made a 2-worker build's front views differ from a 1-worker build's.
+    """
+    code = (
+        "import hashlib\n"
+        "from core.stimuli.study.jobs import front_camera\n"
+        "for world, pose in SHOTS:\n"
+        "    image = front_camera(world, (160, 120), 'egl').render(*pose)\n"
+        "    print(hashlib.sha256(image.tobytes()).hexdigest())\n"
+    )
+    book, house = ("bookstore", (2.0, 2.0, 0.5)), ("small_house", (1.0, 1.0, 1.0))
+    book2 = ("bookstore", (3.0, 2.0, 0.0))
+
+    def hashes(shots: list) -> list[str]:
+        run = _in_child(code.replace("SHOTS", repr(shots)), LP_NUM_THREADS="1")
+        assert run.returncode == 0, run.stderr[-2000:]
+        return [ln for ln in run.stdout.split() if len(ln) == 64]
+
+    assert hashes([book, house, book2]) == hashes([book]) + hashes([house]) + hashes([book2])

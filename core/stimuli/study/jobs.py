@@ -30,7 +30,7 @@ WALL_CLOCK_FIELDS = ("latency",)  # per-line fields measured in wall-clock time:
 RENDERS = ("plan", "front", "trajectory")
 RENDER_FILES = {"plan": "plan_view.mp4", "front": "front_view.mp4", "trajectory": "trajectory.png"}
 _BACKENDS: dict[str, Any] = {}  # one backend per model spec and process: a model loads once
-_CAMERAS: dict[tuple[str, int, int, str], Any] = {}  # one front camera per world, size and renderer
+_CAMERA: dict[tuple[str, int, int, str], Any] = {}  # this process's front camera (one at most), by what it draws
 
 
 def dumps(data: Any) -> bytes:
@@ -211,18 +211,25 @@ def _world(behaviour: dict[str, Any]) -> Any:
 
 
 def front_camera(world: str, size: tuple[int, int], renderer: str) -> Any:
-    """This process's front camera in ``world`` at ``size``, made once: the segments of every
-    video a worker renders share its PyBullet client, EGL context and compiled shaders.
+    """This process's front camera in ``world`` at ``size``, kept from one job to the next: the
+    segments a worker renders in a row share its PyBullet client, EGL context and compiled shaders.
 
-    Its image is a function of the pose alone (:meth:`core.stimuli.render.FrontCamera.render`),
-    so what it drew for an earlier job does not change a later one's frames.
+    One camera at a time: the one before is closed first. With two EGL clients alive in one
+    process, the first draws wrongly once the second exists (measured: a small-house front view
+    came out with the bookstore's floor and a black slab), so a worker that moves to another
+    world or size starts afresh, as a new process would. Its image
+    is a function of the pose alone (:meth:`core.stimuli.render.FrontCamera.render`), so what it
+    drew for an earlier job does not change a later one's frames.
     """
     from core.stimuli.render import FrontCamera
     from core.world import load_world
 
     key = (world, int(size[0]), int(size[1]), renderer)
-    camera = _CAMERAS.get(key)
+    camera = _CAMERA.get(key)
     if camera is None:
+        for old in _CAMERA.values():
+            old.close()
+        _CAMERA.clear()
         camera = FrontCamera(load_world(world), key[1], key[2], renderer)
         if camera.renderer != renderer:
             camera.close()
@@ -230,7 +237,7 @@ def front_camera(world: str, size: tuple[int, int], renderer: str) -> Any:
                 f"the {renderer} renderer did not start in this worker ({camera.render_notice}); "
                 "its front view would differ from the other workers'"
             )
-        _CAMERAS[key] = camera
+        _CAMERA[key] = camera
     return camera
 
 
