@@ -4,8 +4,8 @@ Full run: ``studies/paper.toml`` (4 tasks in both worlds, 3 frames, 2 views, 640
 built from nothing with the rules backend on 2 workers (target: under 5 minutes), the same on
 1 worker (the ratio's target: at least 1.7x on 2 cores), on a local Ray cluster of 2 CPUs, with
 the embedded model as narrator and decider, and a rebuild of the unchanged study (target: under
-5% of the first build). ``quick`` builds the tests' small study instead (2 short tasks, small
-videos) and leaves the embedded build out.
+5% of the first build); the 1- and 2-worker sets are compared byte for byte. ``quick`` builds
+the tests' small study instead (2 short tasks, small videos) and leaves the embedded build out.
 """
 
 from __future__ import annotations
@@ -27,6 +27,18 @@ def _cpu_s() -> float:
     """CPU seconds of this process and of its finished children (the pool's workers, once shut down)."""
     me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def item_files(out: Path) -> dict[str, str]:
+    """Every file of a built set but the build's own state, with its sha256."""
+    from core.paths import sha256_file
+    from core.stimuli.study.items import BUILD_DIR
+
+    return {
+        p.relative_to(out).as_posix(): sha256_file(p)
+        for p in sorted(out.rglob("*"))
+        if p.is_file() and p.relative_to(out).parts[0] != BUILD_DIR
+    }
 
 
 def _timed_build(study: object, out: Path, **kwargs: object) -> tuple[float, dict]:
@@ -62,19 +74,8 @@ def bench_stimuli(quick: bool = False) -> list[Figure]:
         one, _ = _timed_build(study, tmp / "w1", workers=1)
         figures.append(figure(GROUP, f"{name}.toml, rules, 1 worker, from nothing", one, "s"))
         figures.append(figure(GROUP, "speed-up: 2 workers against 1", one / two, "x", ">= 1.7"))
-        # A lone worker's EGL renderer (Mesa llvmpipe) already draws on every core; the pool's
-        # own scaling shows against a worker held to one raster thread, as each of 2 workers is.
-        before = os.environ.get("LP_NUM_THREADS")
-        os.environ["LP_NUM_THREADS"] = "1"
-        try:
-            one_t, _ = _timed_build(study, tmp / "w1t", workers=1)
-        finally:
-            if before is None:
-                del os.environ["LP_NUM_THREADS"]
-            else:
-                os.environ["LP_NUM_THREADS"] = before
-        figures.append(figure(GROUP, "  1 worker, one llvmpipe thread", one_t, "s"))
-        figures.append(figure(GROUP, "  speed-up: 2 workers against that worker", one_t / two, "x"))
+        same = item_files(tmp / "w1") == item_files(tmp / "w2")
+        figures.append(figure(GROUP, "  the 1- and 2-worker sets byte-identical (1 = yes)", float(same), "", ">= 1"))
         ray_s, _ = _timed_build(study, tmp / "ray", workers=2, ray="local")
         figures.append(figure(GROUP, f"{name}.toml, rules, Ray local (2 CPUs, with its start)", ray_s, "s"))
         figures.append(figure(GROUP, "Ray local / local pool (2 workers)", ray_s / two, "ratio"))
