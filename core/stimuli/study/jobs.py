@@ -217,9 +217,9 @@ def front_camera(world: str, size: tuple[int, int], renderer: str) -> Any:
     One camera at a time: the one before is closed first. With two EGL clients alive in one
     process, the first draws wrongly once the second exists (measured: a small-house front view
     came out with the bookstore's floor and a black slab), so a worker that moves to another
-    world or size starts afresh, as a new process would. Its image
-    is a function of the pose alone (:meth:`core.stimuli.render.FrontCamera.render`), so what it
-    drew for an earlier job does not change a later one's frames.
+    world or size starts afresh, as a new process would. Its image is a function of the pose
+    alone (:meth:`core.stimuli.render.FrontCamera.render`), so what it drew for an earlier job
+    does not change a later one's frames.
     """
     from core.stimuli.render import FrontCamera
     from core.world import load_world
