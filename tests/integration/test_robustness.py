@@ -209,7 +209,9 @@ def test_ctrl_c_finalizes_the_recording(tmp_path):
     )
     time.sleep(4.0)  # real time: the scenario is still driving
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
+    # It exits in under a second here; the margin is for a machine busy with other tests (the
+    # clean-clone run beside the soak test once took over 30 s).
+    _, err = proc.communicate(timeout=90)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     info = inspect(out)

@@ -140,8 +140,10 @@ class LabApp(MentalistApp, inherit_bindings=False):
         left = self.minutes * 60 - (self.clock() - self.started)
         if left <= 0:
             self.run_worker(self.action_finish(reason="time_up"), exclusive=True, group="finish")
-        # the main screen's status line (the palette may be on top: then NoMatches, and the guard)
-        self.screen_stack[0].query_one(LabStatusBar).show_time(self.world.display_name, left)
+        # the main screen's status line (the palette may be on top: then NoMatches, and the guard;
+        # a tick during the app's shutdown finds no screen at all)
+        if self.screen_stack:
+            self.screen_stack[0].query_one(LabStatusBar).show_time(self.world.display_name, left)
 
     def action_toggle_camera(self) -> None:
         if self.settings.show_camera:

@@ -178,7 +178,9 @@ class RulesInterpreter:
         best = scored[0] if scored else None
         if best is None or best.score < THRESHOLD_IMPLICIT:
             return None
-        named = any(s in best.place.name_tokens for s in content)
+        # A word of one or two letters names a place only as the whole of one of its names ("TV"),
+        # not as a piece of one ("fi" of "sci-fi", which a stray byte or two can spell).
+        named = any(s in best.place.name_tokens and (len(s) > 2 or (s,) in best.place.phrases) for s in content)
         if named and all(best.place.matches(s) for s in content if s not in idx.generic):
             return _go(best, "bare place name")
         return None
