@@ -206,12 +206,13 @@ def test_ctrl_c_finalizes_the_recording(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
+        # Ctrl-C as a terminal delivers it: a child inherits an ignored SIGINT, and a test process
+        # may be ignoring it (then Python installs no KeyboardInterrupt and the script runs on).
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     time.sleep(4.0)  # real time: the scenario is still driving
     proc.send_signal(signal.SIGINT)
-    # It exits in under a second here; the margin is for a machine busy with other tests (the
-    # clean-clone run beside the soak test once took over 30 s).
-    _, err = proc.communicate(timeout=90)
+    _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     info = inspect(out)
