@@ -301,6 +301,8 @@ def build(
     segment_of: dict[str, str] = {}  # a segment's key -> its video's
 
     def run(children: list[Node], behaviour: dict[str, Any]) -> None:
+        # One render input for all of them: Ray puts each distinct one into its object store.
+        render_input = _render_input(behaviour)
         for child in children:
             if is_built(out, child):
                 counts["skipped"][child.stage] += 1
@@ -315,11 +317,11 @@ def build(
                 for part in parts:
                     segment_of[part.key] = child.key
                     if part.key in todo:
-                        pending[executor().submit(part, _render_input(behaviour))] = part
+                        pending[executor().submit(part, render_input)] = part
                 if not todo:
                     joined(child.key)
             else:
-                data = _render_input(behaviour) if child.stage == "render" else behaviour
+                data = render_input if child.stage == "render" else behaviour
                 pending[executor().submit(child, data)] = child
 
     def finished_node(node: Node, info: dict[str, Any], entry: dict[str, Any]) -> None:
