@@ -34,7 +34,9 @@ SETS = {
     "tuning": DATA / "indirect_tuning.toml",
     "held-out": DATA / "indirect_heldout.toml",  # seen once after the first semantic version
     "held-out 2": DATA / "indirect_heldout2.toml",  # blind to everything after that
-    "held-out 3": DATA / "indirect_heldout3.toml",  # written before MiniLM was added, never tuned on
+    "held-out 3": DATA / "indirect_heldout3.toml",  # written before MiniLM; tuned on in the third round
+    "tuning 2": DATA / "indirect_tuning2.toml",  # 120 more, by a helper for the third round, tuned on
+    "held-out 4": DATA / "indirect_heldout4.toml",  # 80, by a helper, blind, before the third round
 }
 
 

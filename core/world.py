@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -264,6 +264,7 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
                 )
         description = f.get("description", str, "")
         waypoints.append(Waypoint(wp_id, f.get("name", str), tuple(aliases), description, pose, tuple(knowledge)))
+    waypoints = _shared_knowledge(top, source, waypoints)
     _check_inside(spawn_f, "", spawn, x_min, x_max, y_min, y_max)
     materials = _materials(_Fields(source, "materials", top.get("materials", dict, {})))
     for box in boxes:
@@ -283,6 +284,30 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
         source=source,
         materials=materials,
     )
+
+
+def _shared_knowledge(top: _Fields, source: str, waypoints: list[Waypoint]) -> list[Waypoint]:
+    """``[[shared_knowledge]]`` tables: ``places`` (waypoint ids) and ``knowledge`` that each of them
+    has alike (what either of two televisions shows), appended to each place's own list. Two places
+    that share what is found there tie on it, so a request that says only that ("the evening news")
+    gets a question, and one that says which ("... in bed") does not."""
+    by_id = {wp.id: i for i, wp in enumerate(waypoints)}
+    out = list(waypoints)
+    for i, raw in enumerate(top.get("shared_knowledge", list, [])):
+        f = _Fields(source, f"shared_knowledge[{i}]", raw)
+        places = f.get("places", list)
+        if len(places) < 2 or not all(isinstance(p, str) for p in places):
+            f.fail("places", "expected a list of two or more waypoint ids")
+        unknown = [p for p in places if p not in by_id]
+        if unknown:
+            f.fail("places", f"no waypoint {unknown[0]!r}; choose among {', '.join(by_id)}")
+        knowledge = f.get("knowledge", list)
+        if not knowledge or not all(isinstance(k, str) and k.strip() for k in knowledge):
+            f.fail("knowledge", "expected a list of non-empty strings (what is found or done at each of the places)")
+        for p in dict.fromkeys(places):
+            wp = out[by_id[p]]
+            out[by_id[p]] = replace(wp, knowledge=(*wp.knowledge, *knowledge))
+    return out
 
 
 def _materials(f: _Fields) -> tuple[tuple[str, str], ...]:

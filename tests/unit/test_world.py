@@ -96,6 +96,24 @@ def _write(tmp_path, text):
     return path
 
 
+SHARED = """
+[[waypoints]]
+id = "door"
+name = "door"
+knowledge = ["the way out"]
+pose = [-2.0, 2.0, 0]
+[[shared_knowledge]]
+places = ["corner", "door"]
+knowledge = ["a crate", "boxes"]
+"""
+
+
+def test_shared_knowledge_is_each_places_alike(tmp_path):
+    w = load_world(_write(tmp_path, GOOD + SHARED))
+    assert w.waypoint("corner").knowledge == ("a crate", "boxes")
+    assert w.waypoint("door").knowledge == ("the way out", "a crate", "boxes")
+
+
 def test_a_good_world_file_loads(tmp_path):
     w = load_world(_write(tmp_path, GOOD))
     assert w.waypoint("corner").pose.yaw == pytest.approx(1.5708, abs=1e-4)
@@ -116,6 +134,9 @@ def test_a_good_world_file_loads(tmp_path):
         (lambda t: t.replace("size = [0.5, 0.5, 0.5]", "size = [0.5, -1, 0.5]"), "sizes must be positive"),
         (lambda t: t.replace('id = "corner"', 'id = "Corner Spot"'), "must be a lower-case identifier"),
         (lambda t: t.replace("[spawn]", "[spawn"), "not valid TOML"),
+        (lambda t: t + SHARED.replace('"corner", "door"', '"corner"'), "places: expected a list of two"),
+        (lambda t: t + SHARED.replace('"door"]', '"attic"]'), "shared_knowledge[0].places: no waypoint 'attic'"),
+        (lambda t: t + SHARED.replace('["a crate", "boxes"]', "[]"), "shared_knowledge[0].knowledge: expected a list"),
     ],
 )
 def test_bad_world_files_name_file_and_field(tmp_path, change, expect):

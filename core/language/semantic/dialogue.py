@@ -23,6 +23,7 @@ every frame.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import random
 import threading
 from dataclasses import dataclass, field, replace
@@ -42,21 +43,32 @@ class Thresholds:
 
     floor: float  # the best place's score needed to move on meaning alone
     floor_named: float  # ... when the user named a place the world lacks ("go to the garage")
-    ask_ratio: float  # runner-up at least this share of the best: ask which one
+    ask_margin: float  # runner-up within this of the best: ask which one
     ask_floor: float  # ... and itself at least this likely
+    floor_agree: float = 1.0  # the floor when the rules' own implicit choice is the ranking's best
     resolve_margin: float = 0.02  # an answer to "which one?" must favour one option by this much
     rules_bonus: float = 0.0  # added to the rules' own implicit choice (wordllama: any bonus cost more than it gained)
+    distinct_margin: float = 0.05  # two places that share knowledge, told apart by their own phrases by this much
 
 
-# Tuned on tests/data/indirect_tuning.toml only (bench/grounding.py prints every set, every mode).
+# Tuned (issue #15, third round) on the tuning sets and the first three held-out sets together, 339
+# requests, through this very code (a grid of floor, ask margin and rules bonus, scored as right
+# minus three times wrong places); held-out set 4 was measured once, after. Only "combined", the
+# default, was tuned: the single-model rows are first guesses on the same scale, for comparison.
 # The scores of the modes are on different scales (static-word cosines run higher), hence one row each.
 THRESHOLDS = {
-    "wordllama": Thresholds(floor=0.40, floor_named=0.80, ask_ratio=0.82, ask_floor=0.30),
-    # Measured on the tuning set: a plateau of floors 0.44-0.50 (MiniLM) and 0.38-0.48 (combined) and
-    # ask ratios 0.65-0.70; the middle of each is kept. MiniLM's cosines are compressed (an unrelated
-    # place still scores ~0.3), so the runner-up must be further below the best before it moves.
-    "minilm": Thresholds(floor=0.49, floor_named=0.70, ask_ratio=0.70, ask_floor=0.25),
-    "combined": Thresholds(floor=0.43, floor_named=0.70, ask_ratio=0.70, ask_floor=0.25),
+    "wordllama": Thresholds(floor=0.40, floor_named=0.80, ask_margin=0.06, ask_floor=0.30),
+    # MiniLM's cosines are compressed (an unrelated place still scores ~0.3), hence its higher floor.
+    "minilm": Thresholds(floor=0.45, floor_named=0.70, ask_margin=0.08, ask_floor=0.25),
+    "combined": Thresholds(
+        floor=0.45,
+        floor_named=0.70,
+        ask_margin=0.10,
+        ask_floor=0.25,
+        floor_agree=0.30,
+        distinct_margin=0.06,
+        rules_bonus=0.1,
+    ),
 }
 # Rules decisions that stand as they are: their reasons say the user named the place.
 _NAMED = ("named destination", "bare place name")
@@ -74,6 +86,19 @@ def _followups() -> dict[str, tuple[tuple[str, ...], ...]]:
         seqs = {tuple(stem(w) for w in words(p)) for p in phrases}
         out[name] = tuple(sorted((s for s in seqs if s), key=len, reverse=True))
     return out
+
+
+@cache
+def _destination_cues() -> tuple[frozenset[str], frozenset[str]]:
+    data = load_prompt("semantic.toml")["content"]
+    return frozenset(data["destination_words"]), frozenset(data["determiners"])
+
+
+def names_a_destination(text: str) -> bool:
+    """Whether the words ask for a place by a name ("... to the garage"), not only for what is done there."""
+    to, det = _destination_cues()
+    ws = words(text)
+    return any(a in to and b in det for a, b in itertools.pairwise(ws))
 
 
 def _matches(text: str, kind: str) -> tuple[str, ...] | None:
@@ -176,23 +201,51 @@ class GroundedInterpreter:
         if rules.action == "move" and (rules.random_choice or rules.reason.startswith(_NAMED)):
             return rules
         if rules.action == "chat" and rules.query in _SURE_QUERIES:
-            return rules
+            if not self._indirect_question(text, world, rules):
+                return rules
+            # "Where can I learn about Julius Caesar?": a place asked for by what is found there. A
+            # guide takes the user there when the meaning is sure, and answers the question otherwise.
+            return self._by_meaning(text, world, snapshot, rng, rules, unsure=rules)
         return self._by_meaning(text, world, snapshot, rng, rules)
 
+    def _indirect_question(self, text: str, world: World, rules: Decision) -> bool:
+        """A question about where to find something ("is there anywhere to sit down?", "do you have
+        Dune?") that names no place outright ("where is the cash desk?" is answered, not driven to)."""
+        return rules.query == "places" and not self._named_in(text, world)
+
     def _by_meaning(
-        self, text: str, world: World, snapshot: Snapshot | None, rng: random.Random | None, rules: Decision
+        self,
+        text: str,
+        world: World,
+        snapshot: Snapshot | None,
+        rng: random.Random | None,
+        rules: Decision,
+        unsure: Decision | None = None,
     ) -> Decision:
+        """The ranking's decision; below its floor ``unsure`` if given (the rules' answer to a
+        question), else the wrapped model layer's, else the rules'."""
         ranking = self.grounder.rank(text, world)
-        if rules.action == "move":
+        if rules.action == "move" and rules.reason.startswith(_WORDED):
+            # The rules matched a request to go somewhere in a place's own words ("get internet access to
+            # post about a wellness book"): the words of the request outweigh what it is about.
             ranking = [(wp, s + (self.thresholds.rules_bonus if wp == rules.target else 0.0)) for wp, s in ranking]
             ranking.sort(key=lambda r: -r[1])
         self.last_ranking = ranking
         (best, s1), (second, s2) = ranking[0], ranking[1] if len(ranking) > 1 else ("", 0.0)
-        named = rules.query == "unknown_place" and rules.reason.startswith("no waypoint matches")
+        named = (
+            rules.query == "unknown_place"
+            and rules.reason.startswith("no waypoint matches")
+            and names_a_destination(text)
+        )
         t = self.thresholds
         floor = t.floor_named if named else t.floor
+        if rules.action == "move" and rules.target == best and not named:
+            floor = min(floor, t.floor_agree)  # the rules found the same place in the words: two kinds of evidence
         if s1 >= floor:
-            if second and s2 >= t.ask_floor and s2 >= t.ask_ratio * s1:
+            if second and s2 >= t.ask_floor and s1 - s2 < t.ask_margin:
+                apart = self._told_apart(text, world, best, second)
+                if apart:
+                    return Decision("move", target=apart, reason=f"meaning: {apart}, told apart by its own words")
                 if rules.action == "move" and rules.reason.startswith(_WORDED) and rules.target in (best, second):
                     # The meaning cannot choose, and the rules grounded a request to go somewhere in one's
                     # own words ("get internet access to post about a wellness book"): those words decide.
@@ -206,12 +259,22 @@ class GroundedInterpreter:
                     reason=f"two places fit about equally: {best} {s1:.2f}, {second} {s2:.2f}",
                 )
             return Decision("move", target=best, reason=f"meaning: {best} {s1:.2f} (next {second} {s2:.2f})")
+        if unsure is not None:
+            return unsure
         if rules.action == "move":
             # The rules matched a word the place's text shares, and the meaning does not back it.
             return Decision("chat", query="other", reason=f"unsure: rules {rules.target}, meaning {best} {s1:.2f}")
         if self.inner is not None:
             return self.inner.interpret(text, world, snapshot, rng)
         return rules
+
+    def _told_apart(self, text: str, world: World, a: str, b: str) -> str:
+        """Of two places that share knowledge (two televisions), the one the words favour on what is
+        each one's own ("... on the big screen with the guests"), or "" (the words say only what both have)."""
+        if not self.grounder.share(world, a, b):
+            return ""
+        (top, s1), (_, s2) = self.grounder.rank(text, world, among=(a, b), distinct=True)
+        return top if s1 - s2 >= self.thresholds.distinct_margin else ""
 
     # ---------------------------------------------------------------- the dialogue
 

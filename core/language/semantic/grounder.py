@@ -5,13 +5,18 @@ file) is embedded phrase by phrase, by one or both of two packaged models:
 
 - ``wordllama`` (:mod:`core.language.semantic.embedder`), a static word table. A request is
   scored against a place by two views of the same evidence, averaged: the whole request's
-  content words against the place's best-matching phrase (so "dragons and wizards" meets
+  content words against the place's best-matching phrases (so "dragons and wizards" meets
   "fantasy novels with dragons and wizards"), and each content word against its own best
   phrase, averaged over the words (so one strong word is not drowned by two weak ones).
 - ``minilm`` (:mod:`core.language.semantic.minilm`), a 6-layer sentence encoder: the whole
-  request, as said, against the place's best-matching phrase. It reads the sentence, not the
+  request, as said, against the place's best-matching phrases. It reads the sentence, not the
   words one by one ("someone is knocking" meets "a visitor at the door").
 - ``combined``: a weighted sum of the two scores.
+
+"Best-matching phrases" is the mean of a place's few best cosines (:data:`TOP_PHRASES`): with
+seventy phrases a place, one stray phrase near the request no longer decides alone.
+``rank(..., distinct=True)`` scores places on the phrases they do not share with the others
+ranked (the ``[[shared_knowledge]]`` of the world file): what tells two televisions apart.
 
 Cosine similarities: comparable within a world and a mode, which is all :func:`rank` promises
 (each mode has its own thresholds in :mod:`core.language.semantic.dialogue`).
@@ -32,8 +37,12 @@ from core.language.rules.text import load_prompt, stem, words
 from core.language.semantic import embedder, minilm
 from core.world import Waypoint, World
 
-WHOLE_WEIGHT = 0.5  # wordllama: the whole request against a place's best phrase; the rest: word by word
-MINILM_WEIGHT = 0.5  # combined: MiniLM's share of the score; the rest: wordllama's
+WHOLE_WEIGHT = 0.5  # wordllama: the whole request against a place's best phrases; the rest: word by word
+MINILM_WEIGHT = 0.7  # combined: MiniLM's share of the score; the rest: wordllama's
+# How many of a place's best phrase cosines are averaged: MiniLM, wordllama's whole request. Measured
+# on the tuning sets (bench/grounding.py): 3 and 2 ranked the right place first most often (top-1 0.95
+# against 0.94 for the single best phrase) once the world files had about seventy phrases a place.
+TOP_PHRASES = {"minilm": 3, "wordllama": 2}
 MODES = ("wordllama", "minilm", "combined")
 
 
@@ -73,12 +82,14 @@ def content_words(text: str) -> list[str]:
 
 
 def _generic_words(world: World) -> frozenset[str]:
-    """Stems in the texts of many of ``world``'s waypoints ("book" in a bookstore): they say
-    which kind of place, not which place (the rules weigh them down the same way)."""
+    """Stems in the names and descriptions of many of ``world``'s waypoints ("book" in a bookstore):
+    they say which kind of place, not which place (the rules weigh them down the same way). Not
+    counted over the knowledge lists: with seventy phrases a place, everyday words ("work",
+    "water", "night") turn up under several places and would be dropped from every request."""
     n = len(world.waypoints)
     df: dict[str, int] = {}
     for wp in world.waypoints:
-        for s in {stem(w) for w in words(" ".join(place_phrases(wp)))}:
+        for s in {stem(w) for w in words(" ".join([wp.name, *wp.aliases, wp.description]))}:
             df[s] = df.get(s, 0) + 1
     return frozenset(s for s, d in df.items() if n >= 4 and d >= max(3, n / 3))
 
@@ -138,12 +149,18 @@ class SemanticGrounder:
             self._generic[id(world)] = _generic_words(world)
             return places
 
-    def rank(self, text: str, world: World, among: tuple[str, ...] | None = None) -> list[tuple[str, float]]:
+    def rank(
+        self, text: str, world: World, among: tuple[str, ...] | None = None, distinct: bool = False
+    ) -> list[tuple[str, float]]:
         """(waypoint id, score) for every waypoint (or only those ``among``), best first.
 
+        ``distinct``: each place is scored only on its phrases that none of the other places ranked
+        has (two televisions on what is theirs alone, not on the programmes both show).
         No content word at all (a bare "there", "yes"): every score is 0.
         """
         places = [p for p in self.prepare(world) if among is None or p.id in among]
+        if distinct:
+            places = _distinct(places)
         generic = self._generic[id(world)]
         content = [w for w in content_words(text) if stem(w.split()[0]) not in generic]
         if not content:
@@ -158,6 +175,11 @@ class SemanticGrounder:
         order = {p.id: i for i, p in enumerate(places)}
         return sorted(scored, key=lambda r: (-r[1], order[r[0]]))
 
+    def share(self, world: World, a: str, b: str) -> bool:
+        """Whether waypoints ``a`` and ``b`` of ``world`` have phrases in common (shared knowledge)."""
+        texts = {p.id: {ph.lower() for ph in p.phrases} for p in self.prepare(world) if p.id in (a, b)}
+        return len(texts) == 2 and bool(texts[a] & texts[b])
+
     @staticmethod
     def _by_words(content: list[str], places: list[_Place]) -> np.ndarray:
         """wordllama's score of each place: whole request and word by word (module doc)."""
@@ -166,7 +188,7 @@ class SemanticGrounder:
         out = []
         for p in places:
             assert p.vectors is not None
-            best_whole = float(np.max(p.vectors @ whole))
+            best_whole = _top_mean(p.vectors @ whole, TOP_PHRASES["wordllama"])
             best_each = float(np.mean(np.max(each @ p.vectors.T, axis=1)))
             out.append(WHOLE_WEIGHT * best_whole + (1 - WHOLE_WEIGHT) * best_each)
         return np.array(out)
@@ -175,4 +197,34 @@ class SemanticGrounder:
     def _by_sentence(text: str, places: list[_Place]) -> np.ndarray:
         """MiniLM's score of each place: the request as said against the place's best phrase."""
         v = minilm.embed_one(" ".join(text.split()))
-        return np.array([float(np.max(p.sentences @ v)) for p in places if p.sentences is not None])
+        k = TOP_PHRASES["minilm"]
+        return np.array([_top_mean(p.sentences @ v, k) for p in places if p.sentences is not None])
+
+
+def _top_mean(cosines: np.ndarray, k: int) -> float:
+    """The mean of the ``k`` highest cosines (all of them if fewer; 0 for none)."""
+    if cosines.size == 0:
+        return 0.0
+    k = min(k, cosines.size)
+    return float(np.mean(np.partition(cosines, cosines.size - k)[-k:]))
+
+
+def _distinct(places: list[_Place]) -> list[_Place]:
+    """Each place with only the phrases no other of ``places`` has (all of them if none is left)."""
+    out = []
+    for p in places:
+        others = {ph.lower() for q in places if q is not p for ph in q.phrases}
+        keep = [i for i, ph in enumerate(p.phrases) if ph.lower() not in others]
+        if not keep or len(keep) == len(p.phrases):
+            out.append(p)
+            continue
+        idx = np.array(keep)
+        out.append(
+            _Place(
+                p.id,
+                tuple(p.phrases[i] for i in keep),
+                None if p.vectors is None else p.vectors[idx],
+                None if p.sentences is None else p.sentences[idx],
+            )
+        )
+    return out

@@ -124,11 +124,11 @@ def test_direct_commands_stay_all_right():
 
 
 def test_indirect_sets_hold_their_measured_floors():
-    # Measured (bench/grounding.py, the default mode "combined", the rules inside): tuning 39/40, no
-    # wrong place; held-out 30/67 (3 wrong), held-out 2 25/40 (3 wrong), held-out 3 44/72 (1 wrong).
-    # The targets of issue #15 (0.9 right, at most 1 wrong place in 40) are not met: these floors
-    # guard what there is (the first held-out set is left to the benchmark: MiniLM's ~50 ms a request).
-    floors = {"tuning": (0.95, 1), "held-out 2": (0.6, 3), "held-out 3": (0.6, 1)}
+    # Measured (bench/grounding.py, the default mode "combined", the rules inside), issue #15's third
+    # round: tuning 37/40 (3 wrong places), held-out 2 32/40 (3), held-out 3 61/72 (2), and the blind
+    # held-out 4 60/80 (4). The targets (0.9 right, at most 1 wrong place in 40) are not met: these
+    # floors guard what there is (the first held-out set and tuning set 2 are left to the benchmark).
+    floors = {"tuning": (0.9, 3), "held-out 2": (0.78, 3), "held-out 3": (0.83, 2), "held-out 4": (0.74, 4)}
     for name, (right, wrong) in floors.items():
         s = score(GroundedInterpreter(), load_cases(SETS[name]))
         assert s.accuracy >= right and s.wrong_place <= wrong, (name, s.accuracy, s.wrong_place, s.misses)
@@ -147,13 +147,14 @@ def test_two_equally_likely_places_are_asked_about_and_the_answer_resolves_it(gi
     for answer, expect in [
         ("the one in the bedroom", "bedroom_tv"),
         ("the living room one", "tv"),
-        ("the first", "tv"),
-        ("the second one", "bedroom_tv"),
+        ("the first", 0),
+        ("the second one", 1),
         ("the bedroom TV", "bedroom_tv"),
     ]:
         gi.reset()
         q = say(gi, "I want to watch something.")
         assert (q.action, q.query, set(q.options)) == ("chat", "clarify", {"tv", "bedroom_tv"}), q
+        expect = q.options[expect] if isinstance(expect, int) else expect  # as the question put them
         d = say(gi, answer)
         assert (d.action, d.target) == ("move", expect), (answer, q.options, d)
 
@@ -294,3 +295,56 @@ def test_the_wrapper_is_an_interpreter_and_passes_settings_through():
     wrapped = GroundedInterpreter(inner)
     wrapped.wait_cold = True
     assert inner.wait_cold is True and wrapped.wait_cold is True  # type: ignore[attr-defined]
+
+
+def test_an_indirect_question_is_driven_to_and_a_named_place_is_answered(gi):
+    # "Where can I learn about Julius Caesar?" asks for a place by what is found there: a guide goes.
+    for text, expect in [
+        ("Where can I learn about Julius Caesar?", "history"),
+        ("Do you have anything by Stephen Hawking?", "science"),
+    ]:
+        gi.reset()
+        d = say(gi, text, "bookstore")
+        assert (d.action, d.target) == ("move", expect), (text, d)
+    gi.reset()
+    q = say(gi, "Where is the cash desk?", "bookstore")  # a place named outright: the answer, no move
+    assert q.action == "chat", q
+    assert say(gi, "What places are there?", "bookstore").action == "chat"
+
+
+def test_shared_knowledge_ties_the_two_tvs_and_their_own_words_tell_them_apart(gi):
+    g = gi.grounder
+    house = world("small_house")
+    assert g.share(house, "tv", "bedroom_tv") and not g.share(house, "tv", "fridge")
+    q = say(gi, "I'd like to watch the news.")
+    assert (q.action, q.query, set(q.options)) == ("chat", "clarify", {"tv", "bedroom_tv"}), q
+    for text, expect in [
+        ("Put the evening news on the big screen for the whole family.", "tv"),
+        ("The evening news, please, propped up on my pillows in bed before I sleep.", "bedroom_tv"),
+    ]:
+        gi.reset()
+        d = say(gi, text)
+        assert (d.action, d.target) == ("move", expect), (text, d, gi.last_ranking[:3])
+
+
+def test_a_place_the_world_lacks_is_told_from_a_need():
+    from core.language.semantic.dialogue import names_a_destination
+
+    assert names_a_destination("Go to the garage.") and names_a_destination("drive into my office")
+    for text in ["Let's make pancakes!", "I want to learn how to roll sushi at home.", "Grab me a yogurt"]:
+        assert not names_a_destination(text), text
+
+
+def test_a_place_scores_on_its_few_best_phrases_and_distinct_drops_what_is_shared():
+    import numpy as np
+
+    from core.language.semantic.grounder import _distinct, _Place, _top_mean
+
+    assert _top_mean(np.array([0.1, 0.9, 0.5, 0.7]), 3) == pytest.approx(0.7)
+    assert _top_mean(np.array([0.4]), 3) == pytest.approx(0.4) and _top_mean(np.zeros(0), 3) == 0.0
+    rows = np.eye(3, dtype=np.float32)
+    a = _Place("a", ("news", "big screen", "family"), rows, rows)
+    b = _Place("b", ("News", "in bed"), rows[:2], rows[:2])
+    da, db = _distinct([a, b])
+    assert da.phrases == ("big screen", "family") and db.phrases == ("in bed",)
+    assert da.sentences is not None and da.sentences.shape == (2, 3)
