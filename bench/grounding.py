@@ -37,6 +37,7 @@ SETS = {
     "held-out 3": DATA / "indirect_heldout3.toml",  # written before MiniLM; tuned on in the third round
     "tuning 2": DATA / "indirect_tuning2.toml",  # 120 more, by a helper for the third round, tuned on
     "held-out 4": DATA / "indirect_heldout4.toml",  # 80, by a helper, blind, before the third round
+    "held-out 5": DATA / "indirect_heldout5.toml",  # 80, by a helper, blind, before the fourth round
 }
 
 

@@ -90,6 +90,9 @@ class World:
     source: str = ""
     # (kind, material) pairs from the [materials] table; "floor" names the floor's material.
     materials: tuple[tuple[str, str], ...] = ()
+    # What visitors ask for that no place here has ("a cup of coffee" in a bookstore): the semantic
+    # layer ranks it like a place, and where it fits best the robot does not move.
+    unserved: tuple[str, ...] = ()
 
     @property
     def width(self) -> float:
@@ -265,6 +268,9 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
         description = f.get("description", str, "")
         waypoints.append(Waypoint(wp_id, f.get("name", str), tuple(aliases), description, pose, tuple(knowledge)))
     waypoints = _shared_knowledge(top, source, waypoints)
+    unserved = top.get("unserved", list, [])
+    if not all(isinstance(u, str) and u.strip() for u in unserved):
+        top.fail("unserved", "expected a list of non-empty strings (what no place here has)")
     _check_inside(spawn_f, "", spawn, x_min, x_max, y_min, y_max)
     materials = _materials(_Fields(source, "materials", top.get("materials", dict, {})))
     for box in boxes:
@@ -283,6 +289,7 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
         waypoints=tuple(waypoints),
         source=source,
         materials=materials,
+        unserved=tuple(unserved),
     )
 
 

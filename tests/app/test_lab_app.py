@@ -231,8 +231,12 @@ def test_participant_screen_snapshot(snap_compare, tmp_path):
     app.clock = lambda: 0.0
     app.started = 0.0
 
-    def prepare(pilot):
+    async def prepare(pilot):
         pilot.app.query_one("#chat-input", Input).cursor_blink = False
+        # The camera pane's first frame, drawn now rather than at its timer's first tick (0.5 s in):
+        # how soon a snapshot is taken after start-up depends on the Textual release.
+        pilot.app._refresh_camera()
+        await pilot.pause()
 
     try:
         assert snap_compare(app, terminal_size=SIZE, run_before=prepare)

@@ -137,6 +137,7 @@ def test_a_good_world_file_loads(tmp_path):
         (lambda t: t + SHARED.replace('"corner", "door"', '"corner"'), "places: expected a list of two"),
         (lambda t: t + SHARED.replace('"door"]', '"attic"]'), "shared_knowledge[0].places: no waypoint 'attic'"),
         (lambda t: t + SHARED.replace('["a crate", "boxes"]', "[]"), "shared_knowledge[0].knowledge: expected a list"),
+        (lambda t: 'unserved = ["a pool", ""]\n' + t, "unserved: expected a list of non-empty strings"),
     ],
 )
 def test_bad_world_files_name_file_and_field(tmp_path, change, expect):

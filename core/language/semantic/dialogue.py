@@ -49,6 +49,7 @@ class Thresholds:
     resolve_margin: float = 0.02  # an answer to "which one?" must favour one option by this much
     rules_bonus: float = 0.0  # added to the rules' own implicit choice (wordllama: any bonus cost more than it gained)
     distinct_margin: float = 0.05  # two places that share knowledge, told apart by their own phrases by this much
+    unserved_margin: float = 0.0  # the world's unserved list beats the best place by this much: no move
 
 
 # Tuned (issue #15, third round) on the tuning sets and the first three held-out sets together, 339
@@ -61,13 +62,14 @@ THRESHOLDS = {
     # MiniLM's cosines are compressed (an unrelated place still scores ~0.3), hence its higher floor.
     "minilm": Thresholds(floor=0.45, floor_named=0.70, ask_margin=0.08, ask_floor=0.25),
     "combined": Thresholds(
-        floor=0.45,
+        floor=0.42,
         floor_named=0.70,
-        ask_margin=0.10,
+        ask_margin=0.08,
         ask_floor=0.25,
         floor_agree=0.30,
         distinct_margin=0.06,
         rules_bonus=0.1,
+        unserved_margin=-0.03,
     ),
 }
 # Rules decisions that stand as they are: their reasons say the user named the place.
@@ -85,6 +87,19 @@ def _followups() -> dict[str, tuple[tuple[str, ...], ...]]:
     for name, phrases in data.items():
         seqs = {tuple(stem(w) for w in words(p)) for p in phrases}
         out[name] = tuple(sorted((s for s in seqs if s), key=len, reverse=True))
+    return out
+
+
+def _names_said(text: str, world: World) -> dict[str, int]:
+    """Each waypoint whose name, id or an alias the words contain, with the longest such one's length."""
+    stems = [stem(w) for w in words(text)]
+    out: dict[str, int] = {}
+    for wp in world.waypoints:
+        for phrase in (wp.name, wp.id.replace("_", " "), *wp.aliases):
+            cue = [stem(w) for w in words(phrase)]
+            n = len(cue)
+            if n and n > out.get(wp.id, 0) and any(stems[i : i + n] == cue for i in range(len(stems) - n + 1)):
+                out[wp.id] = n
     return out
 
 
@@ -224,11 +239,13 @@ class GroundedInterpreter:
     ) -> Decision:
         """The ranking's decision; below its floor ``unsure`` if given (the rules' answer to a
         question), else the wrapped model layer's, else the rules'."""
-        ranking = self.grounder.rank(text, world)
+        ranking, lacking = self.grounder.rank_unserved(text, world)
         if rules.action == "move" and rules.reason.startswith(_WORDED):
             # The rules matched a request to go somewhere in a place's own words ("get internet access to
             # post about a wellness book"): the words of the request outweigh what it is about.
-            ranking = [(wp, s + (self.thresholds.rules_bonus if wp == rules.target else 0.0)) for wp, s in ranking]
+            # Twice the bonus when those words hold the place's own name ("get internet access").
+            bonus = self.thresholds.rules_bonus * (2.0 if rules.target in _names_said(text, world) else 1.0)
+            ranking = [(wp, s + (bonus if wp == rules.target else 0.0)) for wp, s in ranking]
             ranking.sort(key=lambda r: -r[1])
         self.last_ranking = ranking
         (best, s1), (second, s2) = ranking[0], ranking[1] if len(ranking) > 1 else ("", 0.0)
@@ -241,6 +258,11 @@ class GroundedInterpreter:
         floor = t.floor_named if named else t.floor
         if rules.action == "move" and rules.target == best and not named:
             floor = min(floor, t.floor_agree)  # the rules found the same place in the words: two kinds of evidence
+        if s1 >= floor and lacking >= s1 + t.unserved_margin:
+            # What is asked for fits what the world lacks better than any place ("a cappuccino").
+            return unsure or Decision(
+                "chat", query="other", reason=f"meaning: not here (unserved {lacking:.2f}, best {best} {s1:.2f})"
+            )
         if s1 >= floor:
             if second and s2 >= t.ask_floor and s1 - s2 < t.ask_margin:
                 apart = self._told_apart(text, world, best, second)
@@ -298,15 +320,8 @@ class GroundedInterpreter:
 
     def _named_in(self, text: str, world: World) -> str:
         """The waypoint whose name, id or alias the words contain (the longest such), or ""."""
-        stems = [stem(w) for w in words(text)]
-        best, length = "", 0
-        for wp in world.waypoints:
-            for phrase in (wp.name, wp.id.replace("_", " "), *wp.aliases):
-                cue = [stem(w) for w in words(phrase)]
-                n = len(cue)
-                if n > length and any(stems[i : i + n] == cue for i in range(len(stems) - n + 1)):
-                    best, length = wp.id, n
-        return best
+        named = _names_said(text, world)
+        return max(named, key=lambda wp: (named[wp], -world.waypoint_ids.index(wp))) if named else ""
 
     def _followup(self, text: str, world: World, rules: Decision, snapshot: Snapshot | None) -> Decision | None:
         if rules.action == "move" and rules.reason.startswith(_NAMED):

@@ -46,6 +46,7 @@ TOP_PHRASES = {"minilm": 3, "wordllama": 2}
 MODES = ("wordllama", "minilm", "combined")
 
 
+UNSERVED = ""  # the id of a world's unserved list, scored as a place in rank_unserved
 DEFAULT_MODE = "combined"  # the measured best (bench/grounding.py prints every mode side by side)
 
 
@@ -126,6 +127,7 @@ class SemanticGrounder:
         self._lock = threading.Lock()
         self._worlds: dict[int, tuple[World, list[_Place]]] = {}
         self._generic: dict[int, frozenset[str]] = {}
+        self._unserved: dict[int, _Place | None] = {}
 
     def prepare(self, world: World) -> list[_Place]:
         """Embed ``world``'s waypoint phrases (once per world object: a few ms with wordllama; MiniLM
@@ -137,14 +139,19 @@ class SemanticGrounder:
                 return hit[1]
             places = []
             every = [place_phrases(wp) for wp in world.waypoints]
+            unserved = tuple(dict.fromkeys(" ".join(u.split()) for u in world.unserved))
             if self.mode != "wordllama":
-                minilm.embed_cached([p for phrases in every for p in phrases])  # one batched pass
-            for wp, phrases in zip(world.waypoints, every, strict=True):
+                minilm.embed_cached([p for phrases in [*every, unserved] for p in phrases])  # one batched pass
+            for wp_id, phrases in [*zip(world.waypoint_ids, every, strict=True), (UNSERVED, unserved)]:
+                if not phrases:
+                    continue
                 vectors = embedder.embed(list(phrases)) if self.mode != "minilm" else None
                 sentences = minilm.embed_cached(list(phrases)) if self.mode != "wordllama" else None
-                places.append(_Place(wp.id, phrases, vectors, sentences))
+                places.append(_Place(wp_id, phrases, vectors, sentences))
+            self._unserved[id(world)] = places.pop() if places and places[-1].id == UNSERVED else None
             if len(self._worlds) > 8:
                 self._worlds.clear()
+                self._unserved = {id(world): self._unserved[id(world)]}
             self._worlds[id(world)] = (world, places)
             self._generic[id(world)] = _generic_words(world)
             return places
@@ -161,6 +168,19 @@ class SemanticGrounder:
         places = [p for p in self.prepare(world) if among is None or p.id in among]
         if distinct:
             places = _distinct(places)
+        return self._rank(text, world, places)
+
+    def rank_unserved(self, text: str, world: World) -> tuple[list[tuple[str, float]], float]:
+        """:meth:`rank` of every waypoint, and the score of what the world lacks (its ``unserved``
+        list, scored as one more place; 0 without one): a request it fits better than any place
+        asks for something not here ("a cappuccino" in a bookstore is not a cookbook)."""
+        places = self.prepare(world)
+        lacking = self._unserved.get(id(world))
+        ranking = self._rank(text, world, places if lacking is None else [*places, lacking])
+        score = next((s for wp, s in ranking if wp == UNSERVED), 0.0)
+        return [r for r in ranking if r[0] != UNSERVED], score
+
+    def _rank(self, text: str, world: World, places: list[_Place]) -> list[tuple[str, float]]:
         generic = self._generic[id(world)]
         content = [w for w in content_words(text) if stem(w.split()[0]) not in generic]
         if not content:

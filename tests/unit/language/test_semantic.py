@@ -124,11 +124,18 @@ def test_direct_commands_stay_all_right():
 
 
 def test_indirect_sets_hold_their_measured_floors():
-    # Measured (bench/grounding.py, the default mode "combined", the rules inside), issue #15's third
-    # round: tuning 37/40 (3 wrong places), held-out 2 32/40 (3), held-out 3 61/72 (2), and the blind
-    # held-out 4 60/80 (4). The targets (0.9 right, at most 1 wrong place in 40) are not met: these
-    # floors guard what there is (the first held-out set and tuning set 2 are left to the benchmark).
-    floors = {"tuning": (0.9, 3), "held-out 2": (0.78, 3), "held-out 3": (0.83, 2), "held-out 4": (0.74, 4)}
+    # Measured (bench/grounding.py, the default mode "combined", the rules inside), issue #15's fourth
+    # round: tuning 38/40 (2 wrong places), held-out 2 32/40 (3), held-out 3 62/72 (3), held-out 4
+    # 64/80 (5, its total seen once before this round), and the blind held-out 5 59/80 (7). The
+    # targets (0.9 right, at most 1 wrong place in 40) are not met: these floors guard what there is
+    # (the first held-out set and tuning set 2 are left to the benchmark).
+    floors = {
+        "tuning": (0.95, 2),
+        "held-out 2": (0.8, 3),
+        "held-out 3": (0.86, 3),
+        "held-out 4": (0.8, 5),
+        "held-out 5": (0.73, 7),
+    }
     for name, (right, wrong) in floors.items():
         s = score(GroundedInterpreter(), load_cases(SETS[name]))
         assert s.accuracy >= right and s.wrong_place <= wrong, (name, s.accuracy, s.wrong_place, s.misses)
@@ -348,3 +355,16 @@ def test_a_place_scores_on_its_few_best_phrases_and_distinct_drops_what_is_share
     da, db = _distinct([a, b])
     assert da.phrases == ("big screen", "family") and db.phrases == ("in bed",)
     assert da.sentences is not None and da.sentences.shape == (2, 3)
+
+
+def test_what_the_world_lacks_fits_better_than_any_place_and_does_not_move(gi):
+    shop, house = world("bookstore"), world("small_house")
+    assert shop.unserved and house.unserved
+    ranking, lacking = gi.grounder.rank_unserved("Where can I get a hot shower?", house)
+    assert lacking > ranking[0][1] and "" not in dict(ranking)  # scored, never ranked as a place
+    for w, text in [(house, "I'd love a hot shower."), (shop, "I need the toilets.")]:
+        gi.reset()
+        assert gi.interpret(text, w, None, random.Random(0)).action == "chat", text
+    gi.reset()  # ... while what a place has still moves
+    d = gi.interpret("I want to learn to bake sourdough bread.", shop, None, random.Random(0))
+    assert (d.action, d.target) == ("move", "cookbooks"), d
