@@ -303,7 +303,7 @@ def _shared_knowledge(top: _Fields, source: str, waypoints: list[Waypoint]) -> l
     for i, raw in enumerate(top.get("shared_knowledge", list, [])):
         f = _Fields(source, f"shared_knowledge[{i}]", raw)
         places = f.get("places", list)
-        if len(places) < 2 or not all(isinstance(p, str) for p in places):
+        if not all(isinstance(p, str) for p in places) or len(set(places)) < 2:
             f.fail("places", "expected a list of two or more waypoint ids")
         unknown = [p for p in places if p not in by_id]
         if unknown:

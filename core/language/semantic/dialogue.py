@@ -47,15 +47,16 @@ class Thresholds:
     ask_floor: float  # ... and itself at least this likely
     floor_agree: float = 1.0  # the floor when the rules' own implicit choice is the ranking's best
     resolve_margin: float = 0.02  # an answer to "which one?" must favour one option by this much
-    rules_bonus: float = 0.0  # added to the rules' own implicit choice (wordllama: any bonus cost more than it gained)
+    rules_bonus: float = 0.0  # added to the rules' choice worded in a place's own words (twice with its name)
     distinct_margin: float = 0.05  # two places that share knowledge, told apart by their own phrases by this much
     unserved_margin: float = 0.0  # the world's unserved list beats the best place by this much: no move
 
 
-# Tuned (issue #15, third round) on the tuning sets and the first three held-out sets together, 339
-# requests, through this very code (a grid of floor, ask margin and rules bonus, scored as right
-# minus three times wrong places); held-out set 4 was measured once, after. Only "combined", the
-# default, was tuned: the single-model rows are first guesses on the same scale, for comparison.
+# Tuned (issue #15, third and fourth rounds) on the tuning sets and the first three held-out sets
+# together, 339 requests, through this very code (grids of the floor, the ask margin, the rules'
+# bonus and the unserved margin, scored as right minus three times wrong places); held-out sets 4
+# and 5, written blind before those rounds, were each measured once after theirs. Only "combined",
+# the default, was tuned: the single-model rows are first guesses on the same scale, for comparison.
 # The scores of the modes are on different scales (static-word cosines run higher), hence one row each.
 THRESHOLDS = {
     "wordllama": Thresholds(floor=0.40, floor_named=0.80, ask_margin=0.06, ask_floor=0.30),
