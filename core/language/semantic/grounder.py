@@ -103,6 +103,16 @@ class _Place:
     sentences: np.ndarray | None  # MiniLM: one unit row per phrase
 
 
+@dataclass(frozen=True)
+class _Prepared:
+    """One world as the grounder keeps it (:meth:`SemanticGrounder.prepare`)."""
+
+    world: World
+    places: list[_Place]
+    unserved: _Place | None  # the world's unserved list, scored as one more place (id UNSERVED)
+    generic: frozenset[str]  # stems that say which kind of place, not which (_generic_words)
+
+
 def place_phrases(wp: Waypoint) -> tuple[str, ...]:
     """A waypoint's own words, phrase by phrase: name, aliases, description, knowledge."""
     texts = [wp.name, *wp.aliases, wp.description, *wp.knowledge]
@@ -125,36 +135,35 @@ class SemanticGrounder:
         if self.mode not in MODES:
             raise ValueError(f"semantic mode {self.mode!r}: choose one of {', '.join(MODES)}")
         self._lock = threading.Lock()
-        self._worlds: dict[int, tuple[World, list[_Place]]] = {}
-        self._generic: dict[int, frozenset[str]] = {}
-        self._unserved: dict[int, _Place | None] = {}
+        self._worlds: dict[int, _Prepared] = {}
 
     def prepare(self, world: World) -> list[_Place]:
         """Embed ``world``'s waypoint phrases (once per world object: a few ms with wordllama; MiniLM
         encodes each distinct phrase once, in batches, 3-10 s for a world on a 2-core machine, and
         keeps them on disk: later processes read them back in milliseconds)."""
+        return self._prepared(world).places
+
+    def _prepared(self, world: World) -> _Prepared:
+        """What :meth:`prepare` keeps of ``world``: its places, its unserved list, its generic words."""
         with self._lock:
             hit = self._worlds.get(id(world))
-            if hit is not None and hit[0] is world:
-                return hit[1]
-            places = []
+            if hit is not None and hit.world is world:
+                return hit
             every = [place_phrases(wp) for wp in world.waypoints]
             unserved = tuple(dict.fromkeys(" ".join(u.split()) for u in world.unserved))
             if self.mode != "wordllama":
                 minilm.embed_cached([p for phrases in [*every, unserved] for p in phrases])  # one batched pass
-            for wp_id, phrases in [*zip(world.waypoint_ids, every, strict=True), (UNSERVED, unserved)]:
-                if not phrases:
-                    continue
-                vectors = embedder.embed(list(phrases)) if self.mode != "minilm" else None
-                sentences = minilm.embed_cached(list(phrases)) if self.mode != "wordllama" else None
-                places.append(_Place(wp_id, phrases, vectors, sentences))
-            self._unserved[id(world)] = places.pop() if places and places[-1].id == UNSERVED else None
+            places = [self._place(wp_id, phrases) for wp_id, phrases in zip(world.waypoint_ids, every, strict=True)]
+            lacking = self._place(UNSERVED, unserved) if unserved else None
             if len(self._worlds) > 8:
                 self._worlds.clear()
-                self._unserved = {id(world): self._unserved[id(world)]}
-            self._worlds[id(world)] = (world, places)
-            self._generic[id(world)] = _generic_words(world)
-            return places
+            prepared = self._worlds[id(world)] = _Prepared(world, places, lacking, _generic_words(world))
+            return prepared
+
+    def _place(self, place_id: str, phrases: tuple[str, ...]) -> _Place:
+        vectors = embedder.embed(list(phrases)) if self.mode != "minilm" else None
+        sentences = minilm.embed_cached(list(phrases)) if self.mode != "wordllama" else None
+        return _Place(place_id, phrases, vectors, sentences)
 
     def rank(
         self, text: str, world: World, among: tuple[str, ...] | None = None, distinct: bool = False
@@ -174,14 +183,14 @@ class SemanticGrounder:
         """:meth:`rank` of every waypoint, and the score of what the world lacks (its ``unserved``
         list, scored as one more place; 0 without one): a request it fits better than any place
         asks for something not here ("a cappuccino" in a bookstore is not a cookbook)."""
-        places = self.prepare(world)
-        lacking = self._unserved.get(id(world))
-        ranking = self._rank(text, world, places if lacking is None else [*places, lacking])
+        prepared = self._prepared(world)
+        lacking = prepared.unserved
+        ranking = self._rank(text, world, prepared.places if lacking is None else [*prepared.places, lacking])
         score = next((s for wp, s in ranking if wp == UNSERVED), 0.0)
         return [r for r in ranking if r[0] != UNSERVED], score
 
     def _rank(self, text: str, world: World, places: list[_Place]) -> list[tuple[str, float]]:
-        generic = self._generic[id(world)]
+        generic = self._prepared(world).generic
         content = [w for w in content_words(text) if stem(w.split()[0]) not in generic]
         if not content:
             return [(p.id, 0.0) for p in places]
@@ -215,7 +224,7 @@ class SemanticGrounder:
 
     @staticmethod
     def _by_sentence(text: str, places: list[_Place]) -> np.ndarray:
-        """MiniLM's score of each place: the request as said against the place's best phrase."""
+        """MiniLM's score of each place: the request as said against the place's best phrases."""
         v = minilm.embed_one(" ".join(text.split()))
         k = TOP_PHRASES["minilm"]
         return np.array([_top_mean(p.sentences @ v, k) for p in places if p.sentences is not None])
