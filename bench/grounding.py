@@ -38,6 +38,7 @@ SETS = {
     "tuning 2": DATA / "indirect_tuning2.toml",  # 120 more, by a helper for the third round, tuned on
     "held-out 4": DATA / "indirect_heldout4.toml",  # 80, by a helper, blind, before the third round
     "held-out 5": DATA / "indirect_heldout5.toml",  # 80, by a helper, blind, before the fourth round
+    "held-out 6": DATA / "indirect_heldout6.toml",  # 80, by a helper, blind, before the fifth round
 }
 
 
