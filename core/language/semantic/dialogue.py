@@ -50,6 +50,8 @@ class Thresholds:
     rules_bonus: float = 0.0  # added to the rules' choice worded in a place's own words (twice with its name)
     distinct_margin: float = 0.05  # two places that share knowledge, told apart by their own phrases by this much
     unserved_margin: float = 0.0  # the world's unserved list beats the best place by this much: no move
+    floor_clear: float = 1.0  # the floor when the best place leads the runner-up by clear_margin
+    clear_margin: float = 1.0
 
 
 # Tuned (issue #15, third and fourth rounds) on the tuning sets and the first three held-out sets
@@ -71,6 +73,8 @@ THRESHOLDS = {
         distinct_margin=0.06,
         rules_bonus=0.1,
         unserved_margin=-0.03,
+        floor_clear=0.28,
+        clear_margin=0.08,
     ),
 }
 # Rules decisions that stand as they are: their reasons say the user named the place.
@@ -108,6 +112,22 @@ def _names_said(text: str, world: World) -> dict[str, int]:
 def _destination_cues() -> tuple[frozenset[str], frozenset[str]]:
     data = load_prompt("semantic.toml")["content"]
     return frozenset(data["destination_words"]), frozenset(data["determiners"])
+
+
+def _a_kind_here(mentioned: str, world: World) -> bool:
+    """Whether the place the words ask for starts with a word of the world's own places ("the books
+    about quantum mechanics", "the shelf with Game of Thrones"): a place here, described by what is
+    found there, not one the world lacks ("the garage")."""
+    head = words(mentioned)[:1]
+    if not head:
+        return False
+    own = (w for wp in world.waypoints for w in words(" ".join([wp.name, *wp.aliases, wp.description])))
+    return stem(head[0]) in {stem(w) for w in own}
+
+
+@cache
+def _robot_words() -> frozenset[str]:
+    return frozenset(load_prompt("semantic.toml")["content"]["robot_words"])
 
 
 def names_a_destination(text: str) -> bool:
@@ -226,8 +246,14 @@ class GroundedInterpreter:
 
     def _indirect_question(self, text: str, world: World, rules: Decision) -> bool:
         """A question about where to find something ("is there anywhere to sit down?", "do you have
-        Dune?") that names no place outright ("where is the cash desk?" is answered, not driven to)."""
-        return rules.query == "places" and not self._named_in(text, world)
+        Dune?") that names no place outright ("where is the cash desk?" is answered, not driven to); or
+        one the rules took for a question about the robot's goal on a word such as "going" or
+        "arrived", without a word for the robot ("I'm going to a wedding, what should I wear?")."""
+        if self._named_in(text, world):
+            return False
+        if rules.query == "goal" and rules.reason == "question":
+            return not _robot_words() & set(words(text))
+        return rules.query == "places"
 
     def _by_meaning(
         self,
@@ -254,11 +280,14 @@ class GroundedInterpreter:
             rules.query == "unknown_place"
             and rules.reason.startswith("no waypoint matches")
             and names_a_destination(text)
+            and not _a_kind_here(rules.mentioned, world)
         )
         t = self.thresholds
         floor = t.floor_named if named else t.floor
         if rules.action == "move" and rules.target == best and not named:
             floor = min(floor, t.floor_agree)  # the rules found the same place in the words: two kinds of evidence
+        if not named and s1 - s2 >= t.clear_margin:
+            floor = min(floor, t.floor_clear)  # no other place comes near: a weaker fit is still the one meant
         if s1 >= floor and lacking >= s1 + t.unserved_margin:
             # What is asked for fits what the world lacks better than any place ("a cappuccino").
             return unsure or Decision(

@@ -368,3 +368,48 @@ def test_what_the_world_lacks_fits_better_than_any_place_and_does_not_move(gi):
     gi.reset()  # ... while what a place has still moves
     d = gi.interpret("I want to learn to bake sourdough bread.", shop, None, random.Random(0))
     assert (d.action, d.target) == ("move", "cookbooks"), d
+
+
+def test_a_weak_fit_that_no_other_place_comes_near_still_moves(gi):
+    from dataclasses import replace
+
+    # "D-Day" scores 0.40 for history, under the floor, but no other place comes within 0.08.
+    text = "My grandfather landed at Normandy in 1944 and I'd like to know more about D-Day"
+    d = say(gi, text, "bookstore")
+    assert (d.action, d.target) == ("move", "history"), (d, gi.last_ranking[:3])
+    strict = GroundedInterpreter(grounder=gi.grounder)
+    strict.thresholds = replace(gi.thresholds, floor_clear=1.0)  # the floor alone: no move
+    assert say(strict, text, "bookstore").action == "chat"
+    gi.reset()  # ... and a weak fit shared by two places still moves nowhere
+    assert say(gi, "I'd like to pedal a Tour de France stage without leaving the flat").action == "chat"
+
+
+def test_a_question_about_the_users_plans_is_grounded_and_one_about_the_robots_goal_answered(gi):
+    # The rules read "going" as a question about the robot's goal; without a word for the robot it
+    # is the user's own plan, grounded by meaning.
+    for text, name, expect in [
+        ("I'm going to a wedding tonight, what should I wear?", "small_house", "wardrobe"),
+        ("Going to Paris for our honeymoon, what should we see there?", "bookstore", "travel"),
+    ]:
+        gi.reset()
+        d = say(gi, text, name)
+        assert (d.action, d.target) == ("move", expect), (text, d)
+    for text in ["Where are you going?", "Where are you heading?", "What is your goal?"]:
+        gi.reset()
+        d = say(gi, text)
+        assert (d.action, d.query) == ("chat", "goal"), (text, d)
+
+
+def test_a_place_here_told_by_what_is_found_there_is_not_a_place_the_world_lacks(gi):
+    # "the shelf with Game of Thrones" starts with a word of the shop's own places: it is held to the
+    # ordinary floor, while "the garage" (no place's word) keeps the strict one.
+    for text, expect in [
+        ("Take me to the shelf with Game of Thrones.", "fantasy"),
+        ("Take me to the books about quantum mechanics.", "science"),
+    ]:
+        gi.reset()
+        d = say(gi, text, "bookstore")
+        assert (d.action, d.target) == ("move", expect), (text, d)
+    for text, name in [("Go to the garage.", "small_house"), ("Take me to the café.", "bookstore")]:
+        gi.reset()
+        assert say(gi, text, name).action == "chat", text
