@@ -23,16 +23,15 @@ every frame.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import random
 import threading
 from dataclasses import dataclass, field, replace
-from functools import cache
 
 from core.language.interfaces import Interpreter
 from core.language.rules.interpreter import RulesInterpreter
-from core.language.rules.text import load_prompt, stem, words
-from core.language.semantic.grounder import SemanticGrounder, content_words
+from core.language.rules.text import words
+from core.language.semantic.cues import a_kind_here, names_a_destination, names_said, robot_words, said_alone
+from core.language.semantic.grounder import SemanticGrounder
 from core.language.types import Alternatives, Decision, Snapshot
 from core.world import World
 
@@ -83,71 +82,6 @@ _WORDED = "destination grounded in the utterance"  # the rules matched a request
 _SURE_QUERIES = frozenset(
     {"state", "position", "goal", "reason", "confidence", "identity", "capability", "places", "greeting"}
 )
-
-
-@cache
-def _followups() -> dict[str, tuple[tuple[str, ...], ...]]:
-    data = load_prompt("semantic.toml")["followups"]
-    out = {}
-    for name, phrases in data.items():
-        seqs = {tuple(stem(w) for w in words(p)) for p in phrases}
-        out[name] = tuple(sorted((s for s in seqs if s), key=len, reverse=True))
-    return out
-
-
-def _names_said(text: str, world: World) -> dict[str, int]:
-    """Each waypoint whose name, id or an alias the words contain, with the longest such one's length."""
-    stems = [stem(w) for w in words(text)]
-    out: dict[str, int] = {}
-    for wp in world.waypoints:
-        for phrase in (wp.name, wp.id.replace("_", " "), *wp.aliases):
-            cue = [stem(w) for w in words(phrase)]
-            n = len(cue)
-            if n and n > out.get(wp.id, 0) and any(stems[i : i + n] == cue for i in range(len(stems) - n + 1)):
-                out[wp.id] = n
-    return out
-
-
-@cache
-def _destination_cues() -> tuple[frozenset[str], frozenset[str]]:
-    data = load_prompt("semantic.toml")["content"]
-    return frozenset(data["destination_words"]), frozenset(data["determiners"])
-
-
-def _a_kind_here(mentioned: str, world: World) -> bool:
-    """Whether the place the words ask for starts with a word of the world's own places ("the books
-    about quantum mechanics", "the shelf with Game of Thrones"): a place here, described by what is
-    found there, not one the world lacks ("the garage")."""
-    head = words(mentioned)[:1]
-    if not head:
-        return False
-    own = (w for wp in world.waypoints for w in words(" ".join([wp.name, *wp.aliases, wp.description])))
-    return stem(head[0]) in {stem(w) for w in own}
-
-
-@cache
-def _robot_words() -> frozenset[str]:
-    return frozenset(load_prompt("semantic.toml")["content"]["robot_words"])
-
-
-def names_a_destination(text: str) -> bool:
-    """Whether the words ask for a place by a name ("... to the garage"), not only for what is done there."""
-    to, det = _destination_cues()
-    ws = words(text)
-    return any(a in to and b in det for a, b in itertools.pairwise(ws))
-
-
-def _matches(text: str, kind: str) -> tuple[str, ...] | None:
-    """The cue of ``kind`` the utterance consists of (fillers aside), or None."""
-    stems = [stem(w) for w in words(text)]
-    for cue in _followups()[kind]:
-        n = len(cue)
-        for i in range(len(stems) - n + 1):
-            if tuple(stems[i : i + n]) == cue:
-                rest = [w for j, w in enumerate(words(text)) if not i <= j < i + n]
-                if not content_words(" ".join(rest)):
-                    return cue
-    return None
 
 
 @dataclass
@@ -234,7 +168,7 @@ class GroundedInterpreter:
         followup = self._followup(text, world, rules, snapshot)
         if followup is not None:
             return followup
-        if rules.action == "move" and (rules.random_choice or rules.reason.startswith(_NAMED)):
+        if rules.action == "move" and (rules.random_choice or self._named_outright(text, world, rules)):
             return rules
         if rules.action == "chat" and rules.query in _SURE_QUERIES:
             if not self._indirect_question(text, world, rules):
@@ -244,6 +178,13 @@ class GroundedInterpreter:
             return self._by_meaning(text, world, snapshot, rng, rules, unsure=rules)
         return self._by_meaning(text, world, snapshot, rng, rules)
 
+    def _named_outright(self, text: str, world: World, rules: Decision) -> bool:
+        """Whether the rules' destination is a place the words name ("go to the sofa"), not one whose
+        description holds a word of the request ("let's catch the evening news": either TV)."""
+        return rules.reason.startswith(_NAMED) and (
+            rules.reason.startswith("bare place name") or rules.target in names_said(text, world)
+        )
+
     def _indirect_question(self, text: str, world: World, rules: Decision) -> bool:
         """A question about where to find something ("is there anywhere to sit down?", "do you have
         Dune?") that names no place outright ("where is the cash desk?" is answered, not driven to); or
@@ -252,7 +193,7 @@ class GroundedInterpreter:
         if self._named_in(text, world):
             return False
         if rules.query == "goal" and rules.reason == "question":
-            return not _robot_words() & set(words(text))
+            return not robot_words() & set(words(text))
         return rules.query == "places"
 
     def _by_meaning(
@@ -271,7 +212,7 @@ class GroundedInterpreter:
             # The rules matched a request to go somewhere in a place's own words ("get internet access to
             # post about a wellness book"): the words of the request outweigh what it is about.
             # Twice the bonus when those words hold the place's own name ("get internet access").
-            bonus = self.thresholds.rules_bonus * (2.0 if rules.target in _names_said(text, world) else 1.0)
+            bonus = self.thresholds.rules_bonus * (2.0 if rules.target in names_said(text, world) else 1.0)
             ranking = [(wp, s + (bonus if wp == rules.target else 0.0)) for wp, s in ranking]
             ranking.sort(key=lambda r: -r[1])
         self.last_ranking = ranking
@@ -280,7 +221,7 @@ class GroundedInterpreter:
             rules.query == "unknown_place"
             and rules.reason.startswith("no waypoint matches")
             and names_a_destination(text)
-            and not _a_kind_here(rules.mentioned, world)
+            and not a_kind_here(rules.mentioned, world)
         )
         t = self.thresholds
         floor = t.floor_named if named else t.floor
@@ -333,9 +274,9 @@ class GroundedInterpreter:
     def _answer(self, text: str, world: World, rules: Decision) -> Decision | None:
         """The reply to "which one?": a position, a named option, or words that favour one."""
         a, b = self.memory.asked
-        if _matches(text, "first"):
+        if said_alone(text, "first"):
             return self._move_to(a, b, "the first option")
-        if _matches(text, "second"):
+        if said_alone(text, "second"):
             return self._move_to(b, a, "the second option")
         if rules.action == "move" and rules.target in (a, b):
             return self._move_to(rules.target, b if rules.target == a else a, "named option")
@@ -350,23 +291,23 @@ class GroundedInterpreter:
 
     def _named_in(self, text: str, world: World) -> str:
         """The waypoint whose name, id or alias the words contain (the longest such), or ""."""
-        named = _names_said(text, world)
+        named = names_said(text, world)
         return max(named, key=lambda wp: (named[wp], -world.waypoint_ids.index(wp))) if named else ""
 
     def _followup(self, text: str, world: World, rules: Decision, snapshot: Snapshot | None) -> Decision | None:
         if rules.action == "move" and rules.reason.startswith(_NAMED):
             return None
         memory = self.memory
-        if memory.alternative and _matches(text, "other"):
+        if memory.alternative and said_alone(text, "other"):
             here = memory.visited[-1] if memory.visited else ""
             return self._move_to(memory.alternative, here, "the other one")
-        if _matches(text, "back"):
+        if said_alone(text, "back"):
             current = snapshot.target.id if snapshot is not None and snapshot.target is not None else ""
             previous = [w for w in memory.visited if w != (current or (memory.visited or [""])[-1])]
             if previous:
                 return self._move_to(previous[-1], "", "back to where we were")
             return Decision("chat", query="other", reason="back: no earlier place in this dialogue")
-        if memory.asked_about and rules.action == "chat" and _matches(text, "there"):
+        if memory.asked_about and rules.action == "chat" and said_alone(text, "there"):
             return self._move_to(memory.asked_about, "", "there: the place just asked about")
         return None
 

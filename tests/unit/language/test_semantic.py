@@ -335,7 +335,7 @@ def test_shared_knowledge_ties_the_two_tvs_and_their_own_words_tell_them_apart(g
 
 
 def test_a_place_the_world_lacks_is_told_from_a_need():
-    from core.language.semantic.dialogue import names_a_destination
+    from core.language.semantic.cues import names_a_destination
 
     assert names_a_destination("Go to the garage.") and names_a_destination("drive into my office")
     for text in ["Let's make pancakes!", "I want to learn how to roll sushi at home.", "Grab me a yogurt"]:
@@ -413,3 +413,14 @@ def test_a_place_here_told_by_what_is_found_there_is_not_a_place_the_world_lacks
     for text, name in [("Go to the garage.", "small_house"), ("Take me to the café.", "bookstore")]:
         gi.reset()
         assert say(gi, text, name).action == "chat", text
+
+
+def test_a_destination_named_only_by_a_word_of_its_description_is_weighed_by_meaning(gi):
+    # The rules take "work" for the desk (its description says "work"); the words do not name the
+    # desk, so the meaning decides: one leaves by the front door to go to work.
+    d = say(gi, "I'm heading to work, see you tonight.")
+    assert (d.action, d.target) == ("move", "front_door"), (d, gi.last_ranking[:3])
+    for text, expect in [("Go to the sofa.", "sofa"), ("Take me to the bedroom TV.", "bedroom_tv")]:
+        gi.reset()
+        d = say(gi, text)
+        assert (d.action, d.target) == ("move", expect) and d.reason.startswith("named destination"), (text, d)

@@ -1,0 +1,80 @@
+"""What the words of a request say beyond their meaning: the places they name, whether they ask
+for a place by a name, and the short follow-ups of a dialogue ("the first", "no, the other one").
+
+Generic English from ``prompts/semantic.toml``; nothing here names a place of a particular world.
+"""
+
+from __future__ import annotations
+
+import itertools
+from functools import cache
+
+from core.language.rules.text import load_prompt, stem, words
+from core.language.semantic.grounder import content_words
+from core.world import World
+
+
+@cache
+def _followups() -> dict[str, tuple[tuple[str, ...], ...]]:
+    data = load_prompt("semantic.toml")["followups"]
+    out = {}
+    for name, phrases in data.items():
+        seqs = {tuple(stem(w) for w in words(p)) for p in phrases}
+        out[name] = tuple(sorted((s for s in seqs if s), key=len, reverse=True))
+    return out
+
+
+def names_said(text: str, world: World) -> dict[str, int]:
+    """Each waypoint whose name, id or an alias the words contain, with the longest such one's length."""
+    stems = [stem(w) for w in words(text)]
+    out: dict[str, int] = {}
+    for wp in world.waypoints:
+        for phrase in (wp.name, wp.id.replace("_", " "), *wp.aliases):
+            cue = [stem(w) for w in words(phrase)]
+            n = len(cue)
+            if n and n > out.get(wp.id, 0) and any(stems[i : i + n] == cue for i in range(len(stems) - n + 1)):
+                out[wp.id] = n
+    return out
+
+
+@cache
+def _destination_cues() -> tuple[frozenset[str], frozenset[str]]:
+    data = load_prompt("semantic.toml")["content"]
+    return frozenset(data["destination_words"]), frozenset(data["determiners"])
+
+
+def a_kind_here(mentioned: str, world: World) -> bool:
+    """Whether the place the words ask for starts with a word of the world's own places ("the books
+    about quantum mechanics", "the shelf with Game of Thrones"): a place here, described by what is
+    found there, not one the world lacks ("the garage")."""
+    head = words(mentioned)[:1]
+    if not head:
+        return False
+    own = (w for wp in world.waypoints for w in words(" ".join([wp.name, *wp.aliases, wp.description])))
+    return stem(head[0]) in {stem(w) for w in own}
+
+
+@cache
+def robot_words() -> frozenset[str]:
+    """Words that address the robot ("where are YOU going?")."""
+    return frozenset(load_prompt("semantic.toml")["content"]["robot_words"])
+
+
+def names_a_destination(text: str) -> bool:
+    """Whether the words ask for a place by a name ("... to the garage"), not only for what is done there."""
+    to, det = _destination_cues()
+    ws = words(text)
+    return any(a in to and b in det for a, b in itertools.pairwise(ws))
+
+
+def said_alone(text: str, kind: str) -> tuple[str, ...] | None:
+    """The cue of ``kind`` the utterance consists of (fillers aside), or None."""
+    stems = [stem(w) for w in words(text)]
+    for cue in _followups()[kind]:
+        n = len(cue)
+        for i in range(len(stems) - n + 1):
+            if tuple(stems[i : i + n]) == cue:
+                rest = [w for j, w in enumerate(words(text)) if not i <= j < i + n]
+                if not content_words(" ".join(rest)):
+                    return cue
+    return None
