@@ -169,6 +169,10 @@ def test_two_equally_likely_places_are_asked_about_and_the_answer_resolves_it(gi
 def test_lying_down_asks_bed_or_sofa_and_a_place_named_in_the_request_breaks_a_tie(gi):
     q = say(gi, "I want to lie down.")
     assert (q.action, q.query, set(q.options)) == ("chat", "clarify", {"bed", "sofa"}), q
+    gi.reset()  # the issue's own example: water is drawn at the sink and boiled on the stove
+    q = say(gi, "I need to boil some water.")
+    assert (q.action, q.query, set(q.options)) == ("chat", "clarify", {"stove", "sink"}), q
+    assert say(gi, "the stove").target == "stove"
     gi.reset()
     # Both shelves fit the meaning; the request's own words name the internet point.
     text = "I need to get internet access to post about a wellness book. Go to the most suitable place."
