@@ -188,11 +188,12 @@ class GroundedInterpreter:
     def _indirect_question(self, text: str, world: World, rules: Decision) -> bool:
         """A question about where to find something ("is there anywhere to sit down?", "do you have
         Dune?") that names no place outright ("where is the cash desk?" is answered, not driven to); or
-        one the rules took for a question about the robot's goal on a word such as "going" or
-        "arrived", without a word for the robot ("I'm going to a wedding, what should I wear?")."""
+        one the rules took for a question about the robot on a word such as "going", "who" or "why",
+        without a word for the robot ("I'm going to a wedding, what should I wear?", "why is the sky
+        blue?")."""
         if self._named_in(text, world):
             return False
-        if rules.query == "goal" and rules.reason == "question":
+        if rules.query not in ("places", "greeting") and rules.reason == "question":
             return not robot_words() & set(words(text))
         return rules.query == "places"
 
@@ -227,8 +228,10 @@ class GroundedInterpreter:
         floor = t.floor_named if named else t.floor
         if rules.action == "move" and rules.target == best and not named:
             floor = min(floor, t.floor_agree)  # the rules found the same place in the words: two kinds of evidence
-        if not named and s1 - s2 >= t.clear_margin:
-            floor = min(floor, t.floor_clear)  # no other place comes near: a weaker fit is still the one meant
+        if not named and unsure is None and s1 - s2 >= t.clear_margin:
+            # No other place comes near: a weaker fit is still the one meant. Not for a question, which
+            # has an answer of its own to fall back on ("how long will it take?").
+            floor = min(floor, t.floor_clear)
         if s1 >= floor and lacking >= s1 + t.unserved_margin:
             # What is asked for fits what the world lacks better than any place ("a cappuccino").
             return unsure or Decision(

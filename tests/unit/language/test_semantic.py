@@ -402,6 +402,16 @@ def test_a_question_about_the_users_plans_is_grounded_and_one_about_the_robots_g
         gi.reset()
         d = say(gi, text)
         assert (d.action, d.query) == ("chat", "goal"), (text, d)
+    # The same for "who" and "why", the rules' cues for who the robot is and why it acts ...
+    for text, expect in [("Who were the pharaohs of ancient Egypt?", "history"), ("Why is the sky blue?", "science")]:
+        gi.reset()
+        d = say(gi, text, "bookstore")
+        assert (d.action, d.target) == ("move", expect), (text, d)
+    # ... while a question about the robot is answered, even one a weak fit would take somewhere.
+    for text, query in [("Who are you?", "identity"), ("How long will it take?", "goal"), ("Why?", "reason")]:
+        gi.reset()
+        d = say(gi, text, "bookstore")
+        assert (d.action, d.query) == ("chat", query), (text, d)
 
 
 def test_a_place_here_told_by_what_is_found_there_is_not_a_place_the_world_lacks(gi):
