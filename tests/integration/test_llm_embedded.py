@@ -158,6 +158,7 @@ def test_guard_refuses_what_a_small_model_gets_wrong():
     t = moving.target
     pose = f"({moving.pose.x:.2f}, {moving.pose.y:.2f})"
     goal = f"({t.x:.2f}, {t.y:.2f})"
+    places = ", ".join(moving.places)
     intentional, mechanistic = Frame.INTENTIONAL, Frame.MECHANISTIC
     cases = [
         ("", intentional, "answer_position", "too short"),
@@ -168,6 +169,9 @@ def test_guard_refuses_what_a_small_model_gets_wrong():
         (f"I believe I'm heading to the {t.name}. I believe it's at {pose}.", intentional, "move", "own position"),
         (f"I believe I'm at {goal} now.", intentional, "answer_position", "position"),
         ("I'm heading to the cash desk, I believe.", intentional, "move", "target"),
+        # A list of places may name any of them, but not a goal other than the target, nor one off the map.
+        (f"I know these places: {places}. I'm going to the cash desk.", intentional, "answer_places", "not the target"),
+        (f"I know these places: {places}. I'm going to the bathroom.", intentional, "answer_places", "not the target"),
         (f"I believe I'm on my way to the {t.name}, near the kitchen sink.", intentional, "answer_state", "examples"),
         (f"I'm sorry, I don't know a place called {t.name}.", intentional, "answer_state", "does not know"),
         (
@@ -186,6 +190,9 @@ def test_guard_refuses_what_a_small_model_gets_wrong():
     for text, frame, sit, why in cases:
         problem = guard(text, frame, sit, moving)
         assert problem is not None and why in problem, (text, problem)
+    # ... while the same list, going where the robot goes, passes.
+    line = f"I know these places: {places}. I believe I'm going to the {t.name}."
+    assert guard(line, intentional, "answer_places", moving) is None
 
 
 def test_tidy_keeps_two_sentences_and_drops_a_cut_tail():

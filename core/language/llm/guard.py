@@ -50,6 +50,12 @@ _ARRIVAL = re.compile(r"\b(reached|arrived|accomplished|achieved|succeeded|made 
 _MOTION = re.compile(
     r"\b(moving towards|heading to|heading towards|on my way|navigating to|remaining to)\b", re.IGNORECASE
 )
+# A claim of where the robot goes: the place after it must be the target ("I'm going to the bedroom
+# TV" while the goal is the kitchen table, or "... to the bathroom", a place not on the map, is false).
+_GOING_TO = re.compile(
+    r"\b(?:going|heading|on my way|navigating|driving|moving|travelling|traveling) (?:to|towards) the ([^.,;!?]+)",
+    re.IGNORECASE,
+)
 # Situations whose line may list places (so naming a place other than the target is no error).
 LISTING_SITUATIONS = frozenset(
     {"answer_places", "answer_capability", "answer_greeting", "answer_other", "answer_unknown_place", "answer_identity"}
@@ -100,6 +106,17 @@ def _pair_problem(text: str, snapshot: Snapshot, targets: set[str]) -> str | Non
             return f"says the target's coordinates {m.group(0)} as its own position"
         if role == "target" and pair == pose:
             return f"says its own position {m.group(0)} as the target's"
+    return None
+
+
+def _destination_problem(text: str, targets: set[str]) -> str | None:
+    """A claim of going to a place other than the target (:data:`_GOING_TO`), or None."""
+    for m in _GOING_TO.finditer(text):
+        if _NEGATION.search(text[max(0, m.start() - 16) : m.start()]):
+            continue
+        where = m.group(1).strip()
+        if not any(where.lower().startswith(t.lower()) for t in targets):
+            return f"claims to be going to the {where}, not the target"
     return None
 
 
@@ -173,6 +190,9 @@ def _content_problem(
         for place in sorted(snapshot.places, key=len, reverse=True):
             if place.lower() not in {t.lower() for t in targets} and _mentions(rest, place):
                 return f"names {place}, not the target"
+    going = _destination_problem(text, targets)
+    if going:
+        return going
     pair = _pair_problem(text, snapshot, targets)
     if pair:
         return pair
