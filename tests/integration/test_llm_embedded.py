@@ -573,7 +573,12 @@ def test_a_session_anticipates_the_arrival_and_records_latencies(tmp_path):
         session.decision_timeout = session.narration_timeout = 120.0
         session.start()
         try:
-            await session.say("Go to the cash desk.")
+            # The frame's prompt evaluated first (as a session does at start, while the user reads the
+            # screen), and the far shelf (about 7 m): the drive outlasts the move line even on a busy
+            # machine, so the arrival line is started on while it goes. With a cold prompt and the cash
+            # desk, 3 m away, the robot had at times arrived before the move line was said.
+            assert await asyncio.to_thread(engine.wait_idle, 120.0)
+            await session.say("Go to the children's bookshelf.")
             assert await session.wait_until(lambda: core.robot.navigator.active, 5.0)
             await session.wait_until(lambda: not core.robot.navigator.active, 120.0)
             await session.say("Where are you?")
