@@ -124,17 +124,19 @@ def test_direct_commands_stay_all_right():
 
 
 def test_indirect_sets_hold_their_measured_floors():
-    # Measured (bench/grounding.py, the default mode "combined", the rules inside), issue #15's fourth
-    # round: tuning 38/40 (2 wrong places), held-out 2 32/40 (3), held-out 3 62/72 (3), held-out 4
-    # 64/80 (5, its total seen once before this round), and the blind held-out 5 59/80 (7). The
-    # targets (0.9 right, at most 1 wrong place in 40) are not met: these floors guard what there is
-    # (the first held-out set and tuning set 2 are left to the benchmark).
+    # Measured (bench/grounding.py, the default mode "combined", the rules inside), issue #15's fifth
+    # round: tuning 39/40 (1 wrong place), held-out 2 32/40 (3), held-out 3 65/72 (3), held-out 4
+    # 66/80 (4), held-out 5 60/80 (7; 4 and 5 never tuned on, their totals seen), and held-out 6 60/80
+    # (5), written blind before the round and measured once. The targets (0.9 right, at most 1 wrong
+    # place in 40) are not met: these floors guard what there is (the first held-out set and tuning
+    # set 2 are left to the benchmark).
     floors = {
-        "tuning": (0.95, 2),
+        "tuning": (0.97, 1),
         "held-out 2": (0.8, 3),
-        "held-out 3": (0.86, 3),
-        "held-out 4": (0.8, 5),
-        "held-out 5": (0.73, 7),
+        "held-out 3": (0.9, 3),
+        "held-out 4": (0.82, 4),
+        "held-out 5": (0.75, 7),
+        "held-out 6": (0.75, 5),
     }
     for name, (right, wrong) in floors.items():
         s = score(GroundedInterpreter(), load_cases(SETS[name]))
