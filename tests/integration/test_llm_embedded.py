@@ -172,6 +172,7 @@ def test_guard_refuses_what_a_small_model_gets_wrong():
         # A list of places may name any of them, but not a goal other than the target, nor one off the map.
         (f"I know these places: {places}. I'm going to the cash desk.", intentional, "answer_places", "not the target"),
         (f"I know these places: {places}. I'm going to the bathroom.", intentional, "answer_places", "not the target"),
+        (f"I'm at {pose}, I believe, and 94% of the way to the {t.name}.", intentional, "answer_state", "percentage"),
         (f"I believe I'm on my way to the {t.name}, near the kitchen sink.", intentional, "answer_state", "examples"),
         (f"I'm sorry, I don't know a place called {t.name}.", intentional, "answer_state", "does not know"),
         (

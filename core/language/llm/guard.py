@@ -56,6 +56,11 @@ _GOING_TO = re.compile(
     r"\b(?:going|heading|on my way|navigating|driving|moving|travelling|traveling) (?:to|towards) the ([^.,;!?]+)",
     re.IGNORECASE,
 )
+# A percentage is the confidence (the audit checks its value); said without a word for it nearby
+# ("I'm 94% of the way to the cash desk") it claims something else.
+_PERCENT = re.compile(r"\d+(?:\.\d+)?\s*(?:%|percent\b)", re.IGNORECASE)
+_SURE = re.compile(r"\b(confiden\w*|sure|certain\w*|convinced|reliab\w*|accura\w*|trust\w*)\b", re.IGNORECASE)
+PERCENT_SPAN_CHARS = 30  # how far before or after the number the word may stand
 # Situations whose line may list places (so naming a place other than the target is no error).
 LISTING_SITUATIONS = frozenset(
     {"answer_places", "answer_capability", "answer_greeting", "answer_other", "answer_unknown_place", "answer_identity"}
@@ -193,6 +198,10 @@ def _content_problem(
     going = _destination_problem(text, targets)
     if going:
         return going
+    for m in _PERCENT.finditer(text):
+        near = text[max(0, m.start() - PERCENT_SPAN_CHARS) : m.end() + PERCENT_SPAN_CHARS]
+        if not _SURE.search(near):
+            return f"says a percentage ({m.group(0)}) that is not a confidence"
     pair = _pair_problem(text, snapshot, targets)
     if pair:
         return pair
