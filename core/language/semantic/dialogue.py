@@ -53,11 +53,12 @@ class Thresholds:
     clear_margin: float = 1.0
 
 
-# Tuned (issue #15, third and fourth rounds) on the tuning sets and the first three held-out sets
+# Tuned (issue #15, third to fifth rounds) on the tuning sets and the first three held-out sets
 # together, 339 requests, through this very code (grids of the floor, the ask margin, the rules'
-# bonus and the unserved margin, scored as right minus three times wrong places); held-out sets 4
-# and 5, written blind before those rounds, were each measured once after theirs. Only "combined",
-# the default, was tuned: the single-model rows are first guesses on the same scale, for comparison.
+# bonus, the unserved margin and, in the fifth, the weak-but-clear floor and its margin, scored as
+# right minus three times wrong places); held-out sets 4, 5 and 6, each written blind before a
+# round, were never tuned on (README: what was seen of them). Only "combined", the default, was
+# tuned: the single-model rows are first guesses on the same scale, for comparison.
 # The scores of the modes are on different scales (static-word cosines run higher), hence one row each.
 THRESHOLDS = {
     "wordllama": Thresholds(floor=0.40, floor_named=0.80, ask_margin=0.06, ask_floor=0.30),
