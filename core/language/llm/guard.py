@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import random
 import re
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from functools import cache
 
 from core.language.audit import audit_utterance
@@ -114,25 +114,27 @@ def _pair_problem(text: str, snapshot: Snapshot, targets: set[str]) -> str | Non
     return None
 
 
-def _destination_problem(text: str, targets: set[str]) -> str | None:
-    """A claim of going to a place other than the target (:data:`_GOING_TO`), or None."""
-    for m in _GOING_TO.finditer(text):
-        if _NEGATION.search(text[max(0, m.start() - 16) : m.start()]):
-            continue
-        where = m.group(1).strip()
-        if not any(where.lower().startswith(t.lower()) for t in targets):
-            return f"claims to be going to the {where}, not the target"
-    return None
-
-
 _NEGATION = re.compile(r"\b(not|never|no longer|cannot)\b|n't\b", re.IGNORECASE)
 
 
-def _affirmed(pattern: re.Pattern[str], text: str) -> str | None:
-    """The first match of ``pattern`` not negated just before ("could not be achieved")."""
+def _affirmed_matches(pattern: re.Pattern[str], text: str) -> Iterator[re.Match[str]]:
+    """The matches of ``pattern`` not negated just before ("could not be achieved")."""
     for m in pattern.finditer(text):
         if not _NEGATION.search(text[max(0, m.start() - 16) : m.start()]):
-            return m.group(0)
+            yield m
+
+
+def _affirmed(pattern: re.Pattern[str], text: str) -> str | None:
+    """The first of :func:`_affirmed_matches`, as said, or None."""
+    return next((m.group(0) for m in _affirmed_matches(pattern, text)), None)
+
+
+def _destination_problem(text: str, targets: set[str]) -> str | None:
+    """A claim of going to a place other than the target (:data:`_GOING_TO`), or None."""
+    for m in _affirmed_matches(_GOING_TO, text):
+        where = m.group(1).strip()
+        if not any(where.lower().startswith(t.lower()) for t in targets):
+            return f"claims to be going to the {where}, not the target"
     return None
 
 
