@@ -37,6 +37,54 @@ def names_said(text: str, world: World) -> dict[str, int]:
     return out
 
 
+def _phrase_in(cue: list[str], texts: tuple[str, ...]) -> bool:
+    """Whether the stemmed words ``cue`` occur, in order, in one of ``texts``."""
+    n = len(cue)
+    for t in texts:
+        s = [stem(w) for w in words(t)]
+        if any(s[i : i + n] == cue for i in range(len(s) - n + 1)):
+            return True
+    return False
+
+
+def shared_name(text: str, world: World, target: str) -> tuple[tuple[str, ...], str]:
+    """The places a name said for ``target`` stands for, when it names more than ``target``, and the
+    words left when it is taken out; ((), "") when an own name of ``target`` was said.
+
+    "Take me to the bedroom to get changed": "bedroom" is an alias of the bed, and also in the
+    names of the bedroom TV and the descriptions of the wardrobe and the desk: it names a room, and
+    "to get changed" says which of its places. "Go to the bed" names the bed alone.
+    """
+    wp = world.waypoint(target)
+    ws = words(text)
+    stems = [stem(w) for w in ws]
+    others = [o for o in world.waypoints if o.id != target]
+    said: list[list[str]] = []
+    for phrase in (wp.name, wp.id.replace("_", " "), *wp.aliases):
+        cue = [stem(w) for w in words(phrase)]
+        n = len(cue)
+        if not n or not any(stems[i : i + n] == cue for i in range(len(stems) - n + 1)):
+            continue
+        if not any(_phrase_in(cue, (o.name, o.id.replace("_", " "), *o.aliases)) for o in others):
+            return (), ""  # a name of the target's own ("bed", "double bed")
+        said.append(cue)
+    if not said:
+        return (), ""
+    room = tuple(
+        p.id
+        for p in world.waypoints
+        if p.id == target
+        or any(_phrase_in(c, (p.name, p.id.replace("_", " "), *p.aliases, p.description)) for c in said)
+    )
+    keep = [True] * len(ws)
+    for cue in said:
+        n = len(cue)
+        for i in range(len(stems) - n + 1):
+            if stems[i : i + n] == cue:
+                keep[i : i + n] = [False] * n
+    return room, " ".join(w for w, k in zip(ws, keep, strict=True) if k)
+
+
 @cache
 def _destination_cues() -> tuple[frozenset[str], frozenset[str]]:
     data = load_prompt("semantic.toml")["content"]

@@ -30,8 +30,15 @@ from dataclasses import dataclass, field, replace
 from core.language.interfaces import Interpreter
 from core.language.rules.interpreter import RulesInterpreter
 from core.language.rules.text import words
-from core.language.semantic.cues import a_kind_here, names_a_destination, names_said, robot_words, said_alone
-from core.language.semantic.grounder import SemanticGrounder
+from core.language.semantic.cues import (
+    a_kind_here,
+    names_a_destination,
+    names_said,
+    robot_words,
+    said_alone,
+    shared_name,
+)
+from core.language.semantic.grounder import SemanticGrounder, content_words
 from core.language.types import Alternatives, Decision, Snapshot
 from core.world import World
 
@@ -79,6 +86,7 @@ THRESHOLDS = {
 }
 # Rules decisions that stand as they are: their reasons say the user named the place.
 _NAMED = ("named destination", "bare place name")
+_ANYWHERE = "random place requested"  # the rules' reason for "take me somewhere ..."
 _WORDED = "destination grounded in the utterance"  # the rules matched a request in a place's own words
 _SURE_QUERIES = frozenset(
     {"state", "position", "goal", "reason", "confidence", "identity", "capability", "places", "greeting"}
@@ -169,7 +177,19 @@ class GroundedInterpreter:
         followup = self._followup(text, world, rules, snapshot)
         if followup is not None:
             return followup
-        if rules.action == "move" and (rules.random_choice or self._named_outright(text, world, rules)):
+        if rules.action == "move" and rules.random_choice:
+            if rules.reason == _ANYWHERE and content_words(text):
+                # "Take me somewhere I can learn about the pyramids": a place described, not left to chance.
+                meant = self._by_meaning(text, world, snapshot, rng, rules, unsure=rules)
+                if meant.action == "move":
+                    return meant
+            return rules
+        if rules.action == "move" and self._named_outright(text, world, rules):
+            room, rest = shared_name(text, world, rules.target)
+            if room and content_words(rest):
+                # "Take me to the bedroom to get changed": a name several places share, and words that say
+                # which of them; the rules' place when the meaning is unsure.
+                return self._by_meaning(rest, world, snapshot, rng, rules, unsure=rules, among=room)
             return rules
         if rules.action == "chat" and rules.query in _SURE_QUERIES:
             if not self._indirect_question(text, world, rules):
@@ -206,10 +226,13 @@ class GroundedInterpreter:
         rng: random.Random | None,
         rules: Decision,
         unsure: Decision | None = None,
+        among: tuple[str, ...] = (),
     ) -> Decision:
-        """The ranking's decision; below its floor ``unsure`` if given (the rules' answer to a
-        question), else the wrapped model layer's, else the rules'."""
+        """The ranking's decision (of the places ``among``, if given); below its floor ``unsure`` if
+        given (the rules' answer), else the wrapped model layer's, else the rules'."""
         ranking, lacking = self.grounder.rank_unserved(text, world)
+        if among:
+            ranking = [r for r in ranking if r[0] in among]
         if rules.action == "move" and rules.reason.startswith(_WORDED):
             # The rules matched a request to go somewhere in a place's own words ("get internet access to
             # post about a wellness book"): the words of the request outweigh what it is about.
@@ -227,7 +250,7 @@ class GroundedInterpreter:
         )
         t = self.thresholds
         floor = t.floor_named if named else t.floor
-        if rules.action == "move" and rules.target == best and not named:
+        if rules.action == "move" and rules.target == best and not named and not rules.random_choice:
             floor = min(floor, t.floor_agree)  # the rules found the same place in the words: two kinds of evidence
         if not named and unsure is None and s1 - s2 >= t.clear_margin:
             # No other place comes near: a weaker fit is still the one meant. Not for a question, which

@@ -63,22 +63,28 @@ def default_mode() -> str:
 
 
 @cache
-def _lists() -> tuple[frozenset[str], frozenset[str]]:
+def _lists() -> tuple[frozenset[str], frozenset[str], frozenset[str]]:
     cs = cues()
     data = load_prompt("semantic.toml")["content"]
-    return frozenset(cs.stop_words | cs.fillers | cs.anaphora | set(data["ignore"])), frozenset(data["keep"])
+    ignore = frozenset(data["ignore"])
+    return frozenset(cs.stop_words | cs.fillers | cs.anaphora | ignore), frozenset(data["keep"]), ignore
 
 
 def content_words(text: str) -> list[str]:
     """The words of ``text`` that say what it is about (function, filler and request words removed);
-    a particle after a content word is kept with it ("work out", "lie down")."""
-    skip, keep = _lists()
+    a particle after a content word is kept with it ("work out", "lie down"), and so is one right
+    after a request word that would leave it alone ("going out", "feel down")."""
+    skip, keep, ignore = _lists()
     out: list[str] = []
+    prev = ""
     for w in words(text):
         if w in keep and out and not out[-1].endswith(tuple(f" {k}" for k in keep)):
             out[-1] = f"{out[-1]} {w}"
+        elif w in keep and w in skip and prev in ignore and f"{prev} {w}" not in out:
+            out.append(f"{prev} {w}")
         elif w not in skip and len(w) > 1 and not w.isdigit() and w not in out:
             out.append(w)
+        prev = w
     return out
 
 

@@ -442,3 +442,38 @@ def test_a_destination_named_only_by_a_word_of_its_description_is_weighed_by_mea
         gi.reset()
         d = say(gi, text)
         assert (d.action, d.target) == ("move", expect) and d.reason.startswith("named destination"), (text, d)
+
+
+def test_a_room_named_with_what_to_do_there_goes_to_the_place_in_that_room(gi):
+    # "bedroom" is an alias of the bed, and names the bedroom TV, the wardrobe and the desk too: what
+    # the words say besides picks one of them. The room alone still goes to the place it names.
+    for text, expect in [
+        ("Take me to the bedroom to get changed.", "wardrobe"),
+        ("Take me to watch the news in the bedroom.", "bedroom_tv"),
+        ("Go to the bedroom and do my homework.", "desk"),
+        ("Go play some video games in the living room.", "tv"),
+        ("I want to go to the bedroom to sleep.", "bed"),
+        ("Take me to the bedroom.", "bed"),
+        ("Go to the living room.", "sofa"),
+        ("Go to the bed.", "bed"),
+    ]:
+        gi.reset()
+        d = say(gi, text)
+        assert (d.action, d.target) == ("move", expect), (text, d, gi.last_ranking[:3])
+    # An own name is never a room: "the double bed in the bedroom" is the bed.
+    gi.reset()
+    d = say(gi, "Go to the double bed in the bedroom and let me lie down.")
+    assert (d.action, d.target) == ("move", "bed") and d.reason.startswith("named destination"), d
+
+
+def test_somewhere_described_is_that_place_and_somewhere_alone_is_left_to_chance(gi):
+    d = say(gi, "Take me somewhere I can learn about the pyramids.", "bookstore")
+    assert (d.action, d.target, d.random_choice) == ("move", "history", False), (d, gi.last_ranking[:3])
+    d = say(gi, "I need to go out for a bit.")
+    assert (d.action, d.target) == ("move", "front_door"), d  # "go out": the particle is kept with its verb
+    for text in ("Take me somewhere.", "Go anywhere you like.", "Surprise me!"):
+        gi.reset()
+        d = say(gi, text, "bookstore")
+        assert d.action == "move" and d.random_choice, (text, d)
+    assert content_words("I'm going out, see you later") == ["going out"]
+    assert content_words("I want to go") == []
