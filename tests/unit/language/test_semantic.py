@@ -124,21 +124,22 @@ def test_direct_commands_stay_all_right():
 
 
 def test_indirect_sets_hold_their_measured_floors():
-    # Measured (bench/grounding.py, the default mode "combined", the rules inside), issue #15's sixth
-    # round: tuning 39/40 (1 wrong place), held-out 2 33/40 (3), held-out 3 65/72 (2), held-out 4
-    # 68/80 (3), held-out 5 63/80 (7; 4 and 5 never tuned on, their totals seen), held-out 6 62/80
-    # (4; blind before the fifth round, measured after it and again after the sixth), and held-out 7
-    # 65/80 (6), written blind before the sixth round and measured once. The targets (0.9 right, at
-    # most 1 wrong place in 40) are not met: these floors guard what there is (the first held-out set
-    # and tuning set 2 are left to the benchmark).
+    # Measured (bench/grounding.py, the default mode "combined", the rules inside), issue #15's seventh
+    # round: tuning 39/40 (1 wrong place), held-out 2 33/40 (3), held-out 3 66/72 (2), held-out 4
+    # 68/80 (3), held-out 5 65/80 (5; 4 and 5 never tuned on, their totals seen), held-out 6 63/80
+    # (3), held-out 7 65/80 (6; blind before the sixth round), and held-out 8 69/80 (5), written
+    # blind before the seventh round and measured once. The targets (0.9 right, at most 1 wrong
+    # place in 40) are not met: these floors guard what there is (the first held-out set and tuning
+    # set 2 are left to the benchmark).
     floors = {
         "tuning": (0.97, 1),
         "held-out 2": (0.82, 3),
-        "held-out 3": (0.9, 2),
+        "held-out 3": (0.91, 2),
         "held-out 4": (0.85, 3),
-        "held-out 5": (0.78, 7),
-        "held-out 6": (0.77, 4),
+        "held-out 5": (0.81, 5),
+        "held-out 6": (0.78, 3),
         "held-out 7": (0.81, 6),
+        "held-out 8": (0.86, 5),
     }
     for name, (right, wrong) in floors.items():
         s = score(GroundedInterpreter(), load_cases(SETS[name]))
