@@ -252,6 +252,62 @@ def _bench(backend: Any, quick: bool, rss0: float) -> list[Figure]:
     # -- overhead: the engine path (worker thread, streaming, cancel checks, guard) against a raw
     # llama.cpp completion of the same prompt, both warm, same greedy tokens.
     figs.append(_overhead(engine, backend.narrator, bookstore, reps=3 if quick else 5))
+    if not quick:
+        figs += _model_files(engine, backend.narrator, bookstore)
+    return figs
+
+
+def _model_files(engine: Any, narrator: Any, world: World, reps: int = 5) -> list[Figure]:
+    """Prompt evaluation and decoding from the shipped Q4_1 file and from its Q8_0 copy
+    (core.language.llm.requantize), the two loaded side by side and timed in turns on the
+    user turn of one narration after its evaluated prefix."""
+    from llama_cpp import Llama
+
+    from core.language.llm.model_file import embedded_model_path
+
+    shipped = embedded_model_path()
+    if shipped is None or Path(engine.path) == shipped:
+        return []  # no copy in use: nothing to compare
+    moving, _ = sample_snapshots(world)[0]
+    head = engine._format(narrator.messages("answer_state", Frame.INTENTIONAL, moving)[:-1])
+    whole = engine._format(narrator.messages("answer_state", Frame.INTENTIONAL, moving))
+    rates: dict[str, tuple[list[float], list[float]]] = {"shipped Q4_1": ([], []), "Q8_0 copy": ([], [])}
+    models = {}
+    try:
+        for name, path in (("shipped Q4_1", shipped), ("Q8_0 copy", engine.path)):
+            models[name] = Llama(
+                model_path=str(path),
+                n_ctx=2048,
+                n_threads=engine.n_threads,
+                n_threads_batch=engine.n_threads_batch,
+                n_batch=128,
+                n_ubatch=128,
+                verbose=False,
+            )
+        for _ in range(reps):
+            for name, llm in models.items():
+                prefix = llm.tokenize(head.encode("utf-8"), add_bos=False, special=True)
+                tokens = llm.tokenize(whole.encode("utf-8"), add_bos=False, special=True)
+                n = next((i for i, (a, b) in enumerate(zip(prefix, tokens, strict=False)) if a != b), len(prefix))
+                llm.reset()
+                llm.eval(tokens[:n])
+                t0 = time.perf_counter()
+                llm.eval(tokens[n:])
+                t1 = time.perf_counter()
+                for _ in range(16):
+                    llm.eval([llm.sample(temp=0.0)])
+                t2 = time.perf_counter()
+                rates[name][0].append((len(tokens) - n) / (t1 - t0))
+                rates[name][1].append(16 / (t2 - t1))
+    finally:
+        for llm in models.values():
+            llm.close()
+    figs = []
+    for name, (prompt, decode) in rates.items():
+        figs.append(figure("language", f"prompt evaluation, {name} (median)", statistics.median(prompt), "tok/s"))
+        figs.append(figure("language", f"decoding, {name} (median)", statistics.median(decode), "tok/s"))
+    ratio = statistics.median(rates["Q8_0 copy"][0]) / statistics.median(rates["shipped Q4_1"][0])
+    figs.append(figure("language", "prompt evaluation, Q8_0 copy / shipped Q4_1", ratio, "x"))
     return figs
 
 

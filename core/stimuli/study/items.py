@@ -78,6 +78,9 @@ def model_identity(llm: str) -> ModelIdentity:
         path = embedded_model_path()
         if path is None:
             return ModelIdentity(llm, "embedded", "", "")  # make_backend then says what to install
+        from core.language.llm.requantize import runtime_model
+
+        path, _ = runtime_model(path)  # the file make_backend loads (its Q8_0 copy, made once)
         return ModelIdentity(llm, "embedded", Path(path).name, file_sha256(path))
     if llm.startswith("gguf:"):
         path = Path(llm[5:])
