@@ -29,6 +29,7 @@ from core.language.llm.generation import ModelError
 from core.language.llm.model_file import check_gguf, file_sha256
 from core.paths import prompt_cache_dir
 
+
 def copy_path(source: Path, folder: Path) -> Path:
     """Where the Q8_0 copy of ``source`` lives: named by the source's sha256 and the llama.cpp
     version, so an upgrade of either makes a new copy."""
@@ -38,7 +39,7 @@ def copy_path(source: Path, folder: Path) -> Path:
     return folder / f"{source.stem}.as-Q8_0.{file_sha256(source)[:12]}.llama-cpp-{version}.gguf"
 
 
-def runtime_model(source: Path, folder: Path | None | str = "default") -> tuple[Path, str]:
+def runtime_model(source: Path, folder: Path | str | None = "default") -> tuple[Path, str]:
     """(the file to load, "" or why it is ``source`` itself): the Q8_0 copy, made if missing.
 
     ``folder``: where copies are kept (default: the prompt cache folder, None: keep none).
