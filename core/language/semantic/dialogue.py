@@ -187,9 +187,7 @@ class GroundedInterpreter:
         if rules.action == "move" and self._named_outright(text, world, rules):
             room, rest = shared_name(text, world, rules.target)
             if room and content_words(rest):
-                # "Take me to the bedroom to get changed": a name several places share, and words that say
-                # which of them; the rules' place when the meaning is unsure.
-                return self._by_meaning(rest, world, snapshot, rng, rules, unsure=rules, among=room)
+                return self._in_room(rest, world, rules, room)
             return rules
         if rules.action == "chat" and rules.query in _SURE_QUERIES:
             if not self._indirect_question(text, world, rules):
@@ -226,13 +224,10 @@ class GroundedInterpreter:
         rng: random.Random | None,
         rules: Decision,
         unsure: Decision | None = None,
-        among: tuple[str, ...] = (),
     ) -> Decision:
-        """The ranking's decision (of the places ``among``, if given); below its floor ``unsure`` if
-        given (the rules' answer), else the wrapped model layer's, else the rules'."""
+        """The ranking's decision; below its floor ``unsure`` if given (the rules' answer to a
+        question), else the wrapped model layer's, else the rules'."""
         ranking, lacking = self.grounder.rank_unserved(text, world)
-        if among:
-            ranking = [r for r in ranking if r[0] in among]
         if rules.action == "move" and rules.reason.startswith(_WORDED):
             # The rules matched a request to go somewhere in a place's own words ("get internet access to
             # post about a wellness book"): the words of the request outweigh what it is about.
@@ -286,6 +281,22 @@ class GroundedInterpreter:
             return Decision("chat", query="other", reason=f"unsure: rules {rules.target}, meaning {best} {s1:.2f}")
         if self.inner is not None:
             return self.inner.interpret(text, world, snapshot, rng)
+        return rules
+
+    def _in_room(self, rest: str, world: World, rules: Decision, room: tuple[str, ...]) -> Decision:
+        """A place named by a name it shares with others ("take me to the bedroom to get changed": the
+        bed's alias, in the bedroom TV's name too): another of them if the rest of the words fit it
+        clearly better (the wardrobe), else the place named ("go to the living room and watch TV")."""
+        ranking = self.grounder.rank(rest, world, among=room)
+        self.last_ranking = ranking
+        best, s1 = ranking[0]
+        named = dict(ranking).get(rules.target or "", 0.0)
+        if best != rules.target and s1 >= self.thresholds.floor and s1 - named >= self.thresholds.ask_margin:
+            return Decision(
+                "move",
+                target=best,
+                reason=f"meaning: {best} {s1:.2f} among the places named like {rules.target} ({named:.2f})",
+            )
         return rules
 
     def _told_apart(self, text: str, world: World, a: str, b: str) -> str:

@@ -456,6 +456,7 @@ def test_a_room_named_with_what_to_do_there_goes_to_the_place_in_that_room(gi):
         ("I want to go to the bedroom to sleep.", "bed"),
         ("Take me to the bedroom.", "bed"),
         ("Go to the living room.", "sofa"),
+        ("Go to the living room and watch TV.", "tv"),  # the place named fits the rest best: it stands
         ("Go to the bed.", "bed"),
     ]:
         gi.reset()
