@@ -212,6 +212,8 @@ def test_held_out_covers_every_waypoint(worlds: dict[str, World]) -> None:
         ("Where are you going?", "goal"),
         ("What is your goal now?", "goal"),
         ("Are you going to the cash desk?", "goal"),
+        ("Are we there yet?", "goal"),
+        ("How much longer?", "goal"),
         ("Why are you going there?", "reason"),
         ("How sure are you of your position?", "confidence"),
         ("Who are you?", "identity"),
