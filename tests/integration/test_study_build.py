@@ -261,3 +261,15 @@ def test_burn_in_writes_each_explained_item_with_its_subtitles_drawn_in(ref: tup
         assert max(diff) > 20 and max(top) < 8
     result = check(copy)
     assert result["ok"], result["problems"]
+
+
+def test_a_worker_on_another_model_file_than_the_declared_one_fails_its_job(ref: tuple[Path, dict]) -> None:
+    # A node that could not keep the embedded model's Q8_0 copy loads the shipped file: its words are
+    # not the declared model's, and its job says so instead of writing them.
+    from core.stimuli.study import jobs
+
+    out, _ = ref
+    behaviour = json.loads((out / BUILD_DIR / "sim" / "table" / "behaviour.json").read_text(encoding="utf-8"))
+    with pytest.raises(RuntimeError, match="declares 000000000000; give it a writable"):
+        jobs.narrate(behaviour, "intentional", "rules", model_sha256="0" * 64)
+    assert jobs.narrate(behaviour, "intentional", "rules", model_sha256="")["info"]["robot_lines"] > 0

@@ -106,7 +106,7 @@ def sim_node(study: Study, task: Any, model: ModelIdentity) -> Node:
     frame = study.frames[0]
     key = node_key("simulate", task=spec, model=model.to_dict(), frame=frame)
     outputs = {n: f"{BUILD_DIR}/sim/{task.id}/{n}" for n in ("behaviour.json", "recording.mcap")}
-    args = {"spec": spec, "llm": study.llm, "frame": frame}
+    args = {"spec": spec, "llm": study.llm, "frame": frame, "model_sha256": model.sha256}
     return Node(f"simulate {task.id}", "simulate", task.id, key, outputs, args)
 
 
@@ -140,7 +140,7 @@ def task_nodes(
     for frame in study.frames:
         key = node_key("narrate", behaviour=behaviour_sha, frame=frame, model=model.to_dict())
         outputs = {n: f"{task_id}/{frame}/{n}" for n in ("transcript.jsonl", "subtitles.vtt", "subtitles.srt")}
-        args = {"frame": frame, "llm": study.llm}
+        args = {"frame": frame, "llm": study.llm, "model_sha256": model.sha256}
         nodes.append(Node(f"narrate {task_id}/{frame}", "narrate", task_id, key, outputs, args))
     return nodes
 
