@@ -7,6 +7,7 @@ Generic English from ``prompts/semantic.toml``; nothing here names a place of a 
 from __future__ import annotations
 
 import itertools
+import re
 from functools import cache
 
 from core.language.rules.text import load_prompt, stem, words
@@ -83,6 +84,33 @@ def shared_name(text: str, world: World, target: str) -> tuple[tuple[str, ...], 
             if stems[i : i + n] == cue:
                 keep[i : i + n] = [False] * n
     return room, " ".join(w for w, k in zip(ws, keep, strict=True) if k)
+
+
+_CLAUSE = re.compile(r"[,;:.!?]+|\s(?:but|rather|instead)\s", re.IGNORECASE)
+
+
+@cache
+def _denials() -> tuple[tuple[str, ...], ...]:
+    return tuple(tuple(words(d)) for d in load_prompt("semantic.toml")["content"]["denials"])
+
+
+def _denied(part: str) -> bool:
+    ws = words(part)
+    return (ws[:1] == ["not"]) or any(
+        tuple(ws[i : i + len(d)]) == d for d in _denials() for i in range(len(ws) - len(d) + 1)
+    )
+
+
+def affirmed(text: str) -> str:
+    """The words without the parts that turn a place or a wish down, when something is left to go
+    by: "I don't want to sit on the sofa, I want to lie in bed" is about the bed, "not the sofa, the
+    bed" too. A need said with a negation stays ("I can't sleep", "I don't remember its title"), and
+    so does the text as said when nothing, or everything, is turned down."""
+    parts = [p for p in _CLAUSE.split(text) if p.strip()]
+    kept = [p for p in parts if not _denied(p)]
+    if len(kept) == len(parts) or not content_words(" ".join(kept)):
+        return text
+    return ", ".join(p.strip() for p in kept)
 
 
 @cache

@@ -32,6 +32,7 @@ from core.language.rules.interpreter import RulesInterpreter
 from core.language.rules.text import words
 from core.language.semantic.cues import (
     a_kind_here,
+    affirmed,
     names_a_destination,
     names_said,
     robot_words,
@@ -225,8 +226,10 @@ class GroundedInterpreter:
         rules: Decision,
         unsure: Decision | None = None,
     ) -> Decision:
-        """The ranking's decision; below its floor ``unsure`` if given (the rules' answer to a
-        question), else the wrapped model layer's, else the rules'."""
+        """The ranking's decision, on the words the user did not deny ("not the sofa, the bed");
+        below its floor ``unsure`` if given (the rules' answer to a question), else the wrapped
+        model layer's, else the rules'."""
+        said, text = text, affirmed(text)
         ranking, lacking = self.grounder.rank_unserved(text, world)
         if rules.action == "move" and rules.reason.startswith(_WORDED):
             # The rules matched a request to go somewhere in a place's own words ("get internet access to
@@ -280,7 +283,7 @@ class GroundedInterpreter:
             # The rules matched a word the place's text shares, and the meaning does not back it.
             return Decision("chat", query="other", reason=f"unsure: rules {rules.target}, meaning {best} {s1:.2f}")
         if self.inner is not None:
-            return self.inner.interpret(text, world, snapshot, rng)
+            return self.inner.interpret(said, world, snapshot, rng)
         return rules
 
     def _in_room(self, rest: str, world: World, rules: Decision, room: tuple[str, ...]) -> Decision:

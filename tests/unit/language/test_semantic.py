@@ -479,3 +479,19 @@ def test_somewhere_described_is_that_place_and_somewhere_alone_is_left_to_chance
         assert d.action == "move" and d.random_choice, (text, d)
     assert content_words("I'm going out, see you later") == ["going out"]
     assert content_words("I want to go") == []
+
+
+def test_what_the_user_turns_down_is_left_out_of_the_meaning(gi):
+    for text, expect in [
+        ("I don't want to sit on the sofa, I want to lie in bed.", "bed"),
+        ("Not the sofa, the bed.", "bed"),
+        ("I don't want to watch TV, I want to cook.", "stove"),
+        ("I don't need a nap, I need a snack.", "fridge"),
+        ("I can't sleep.", "bed"),  # a need said with a negation is still the need
+    ]:
+        gi.reset()
+        d = say(gi, text)
+        assert (d.action, d.target) == ("move", expect), (text, d, gi.last_ranking[:3])
+    gi.reset()
+    d = say(gi, "I'm looking for a book but I don't remember its title, can someone help?", "bookstore")
+    assert (d.action, d.target) == ("move", "info_desk"), (d, gi.last_ranking[:3])
