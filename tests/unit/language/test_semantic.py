@@ -128,7 +128,8 @@ def test_indirect_sets_hold_their_measured_floors():
     # round: tuning 39/40 (1 wrong place), held-out 2 33/40 (3), held-out 3 66/72 (2), held-out 4
     # 68/80 (3), held-out 5 65/80 (5; 4 and 5 never tuned on, their totals seen), held-out 6 63/80
     # (3), held-out 7 65/80 (6; blind before the sixth round), and held-out 8 69/80 (5), written
-    # blind before the seventh round and measured once. The targets (0.9 right, at most 1 wrong
+    # blind before the seventh round, and held-out 9 65/80 (5), written blind before the eighth and
+    # measured once after it. The targets (0.9 right, at most 1 wrong
     # place in 40) are not met: these floors guard what there is (the first held-out set and tuning
     # set 2 are left to the benchmark).
     floors = {
@@ -140,6 +141,7 @@ def test_indirect_sets_hold_their_measured_floors():
         "held-out 6": (0.78, 3),
         "held-out 7": (0.81, 6),
         "held-out 8": (0.86, 5),
+        "held-out 9": (0.81, 5),
     }
     for name, (right, wrong) in floors.items():
         s = score(GroundedInterpreter(), load_cases(SETS[name]))
