@@ -261,7 +261,6 @@ def _model_files(engine: Any, narrator: Any, world: World, reps: int = 5) -> lis
     """Prompt evaluation and decoding from the shipped Q4_1 file and from its Q8_0 copy
     (core.language.llm.requantize), the two loaded side by side and timed in turns on the
     user turn of one narration after its evaluated prefix."""
-    from llama_cpp import Llama
 
     from core.language.llm.model_file import embedded_model_path
 
@@ -275,15 +274,7 @@ def _model_files(engine: Any, narrator: Any, world: World, reps: int = 5) -> lis
     models = {}
     try:
         for name, path in (("shipped Q4_1", shipped), ("Q8_0 copy", engine.path)):
-            models[name] = Llama(
-                model_path=str(path),
-                n_ctx=2048,
-                n_threads=engine.n_threads,
-                n_threads_batch=engine.n_threads_batch,
-                n_batch=128,
-                n_ubatch=128,
-                verbose=False,
-            )
+            models[name] = _raw_llama(engine, path)
         for _ in range(reps):
             for name, llm in models.items():
                 prefix = llm.tokenize(head.encode("utf-8"), add_bos=False, special=True)
@@ -354,15 +345,12 @@ def _session_first_tokens(scenario: str = "paper_bookstore") -> list[Figure]:
     ]
 
 
-def _overhead(engine: Any, narrator: Any, world: World, reps: int) -> Figure:
+def _raw_llama(engine: Any, path: Path | str) -> Any:
+    """A plain llama.cpp model on ``path``, with the engine's context, threads and batch sizes."""
     from llama_cpp import Llama
 
-    from core.language.llm.guard import guard, tidy
-
-    moving, _ = sample_snapshots(world)[0]
-    messages = narrator.messages("answer_state", Frame.INTENTIONAL, moving)
-    raw = Llama(
-        model_path=str(engine.path),
+    return Llama(
+        model_path=str(path),
         n_ctx=2048,
         n_threads=engine.n_threads,
         n_threads_batch=engine.n_threads_batch,
@@ -370,6 +358,15 @@ def _overhead(engine: Any, narrator: Any, world: World, reps: int) -> Figure:
         n_ubatch=128,
         verbose=False,
     )
+
+
+def _overhead(engine: Any, narrator: Any, world: World, reps: int) -> Figure:
+
+    from core.language.llm.guard import guard, tidy
+
+    moving, _ = sample_snapshots(world)[0]
+    messages = narrator.messages("answer_state", Frame.INTENTIONAL, moving)
+    raw = _raw_llama(engine, engine.path)
     try:
         prompt = raw.tokenize(engine._format(messages).encode("utf-8"), add_bos=False, special=True)
         params = {"max_tokens": 40, "temperature": 0.0, "repeat_penalty": 1.0, "stop": list(narrator.STOP)}
