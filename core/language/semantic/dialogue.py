@@ -87,7 +87,6 @@ THRESHOLDS = {
 }
 # Rules decisions that stand as they are: their reasons say the user named the place.
 _NAMED = ("named destination", "bare place name")
-_ANYWHERE = "random place requested"  # the rules' reason for "take me somewhere ..."
 _WORDED = "destination grounded in the utterance"  # the rules matched a request in a place's own words
 _SURE_QUERIES = frozenset(
     {"state", "position", "goal", "reason", "confidence", "identity", "capability", "places", "greeting"}
@@ -179,12 +178,7 @@ class GroundedInterpreter:
         if followup is not None:
             return followup
         if rules.action == "move" and rules.random_choice:
-            if rules.reason == _ANYWHERE and content_words(text):
-                # "Take me somewhere I can learn about the pyramids": a place described, not left to chance.
-                meant = self._by_meaning(text, world, snapshot, rng, rules, unsure=rules)
-                if meant.action == "move":
-                    return meant
-            return rules
+            return self._described(text, world, snapshot, rng, rules)
         if rules.action == "move" and self._named_outright(text, world, rules):
             room, rest = shared_name(text, world, rules.target)
             if room and content_words(rest):
@@ -284,6 +278,22 @@ class GroundedInterpreter:
             return Decision("chat", query="other", reason=f"unsure: rules {rules.target}, meaning {best} {s1:.2f}")
         if self.inner is not None:
             return self.inner.interpret(said, world, snapshot, rng)
+        return rules
+
+    def _described(
+        self, text: str, world: World, snapshot: Snapshot | None, rng: random.Random | None, rules: Decision
+    ) -> Decision:
+        """A place left to the robot, unless the words describe one clearly ("take me somewhere I can
+        learn about the pyramids", "surprise me with a dragon book"): the meaning's best place when it
+        clears the floor and leads by twice the margin at which the robot would ask."""
+        if not content_words(text):
+            return rules
+        meant = self._by_meaning(text, world, snapshot, rng, rules, unsure=rules)
+        ranking = self.last_ranking
+        lead = ranking[0][1] - ranking[1][1] if len(ranking) > 1 else 0.0
+        if meant.action == "move" and meant is not rules and lead >= 2 * self.thresholds.ask_margin:
+            return meant
+        self.last_ranking = []
         return rules
 
     def _in_room(self, rest: str, world: World, rules: Decision, room: tuple[str, ...]) -> Decision:

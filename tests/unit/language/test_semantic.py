@@ -470,12 +470,17 @@ def test_a_room_named_with_what_to_do_there_goes_to_the_place_in_that_room(gi):
     assert (d.action, d.target) == ("move", "bed") and d.reason.startswith("named destination"), d
 
 
-def test_somewhere_described_is_that_place_and_somewhere_alone_is_left_to_chance(gi):
-    d = say(gi, "Take me somewhere I can learn about the pyramids.", "bookstore")
-    assert (d.action, d.target, d.random_choice) == ("move", "history", False), (d, gi.last_ranking[:3])
+def test_a_place_described_clearly_is_that_place_and_one_left_to_the_robot_is_left_to_chance(gi):
+    for text, expect in [
+        ("Take me somewhere I can learn about the pyramids.", "history"),
+        ("Surprise me with a dragon book!", "fantasy"),
+    ]:
+        gi.reset()
+        d = say(gi, text, "bookstore")
+        assert (d.action, d.target, d.random_choice) == ("move", expect, False), (text, d, gi.last_ranking[:3])
     d = say(gi, "I need to go out for a bit.")
     assert (d.action, d.target) == ("move", "front_door"), d  # "go out": the particle is kept with its verb
-    for text in ("Take me somewhere.", "Go anywhere you like.", "Surprise me!"):
+    for text in ("Take me somewhere.", "Go anywhere you like.", "Surprise me!", "Surprise me with something to read."):
         gi.reset()
         d = say(gi, text, "bookstore")
         assert d.action == "move" and d.random_choice, (text, d)
