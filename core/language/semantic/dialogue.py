@@ -4,15 +4,18 @@
 that itself falls back on the rules). For each utterance:
 
 1. The rules decide first and keep what they are sure of: refused input (garbage and
-   injections never reach anything else), a stop, a recognised question, a random pick, a
-   place named outright ("go to the wellness shelf").
+   injections never reach anything else), a stop, a recognised question, a random pick
+   (unless the words describe a place clearly: "surprise me with a dragon book"), a place
+   named outright ("go to the wellness shelf"; by a name it shares with other places, "take
+   me to the bedroom to get changed", the rest of the words may choose another of them).
 2. Short follow-ups are resolved against the dialogue: an answer to "which one?" ("the one
    in the bedroom", "the first"), "no, the other one", "go back to where we were", and
    "take me there" after a question about a place.
 3. Anything else, an indirect request ("I want to work out") or a need the rules grounded
    only through a shared word, is decided by the semantic ranking
-   (:class:`~core.language.semantic.grounder.SemanticGrounder`) with the rules' choice as
-   extra evidence: the best place if it clears a floor, a question naming both when the
+   (:class:`~core.language.semantic.grounder.SemanticGrounder`), on the words the user did
+   not turn down ("not the sofa, the bed"), with the rules' choice as extra evidence: the
+   best place if it clears a floor, a question naming both when the
    runner-up is about as likely, otherwise no move (the model layer, when there is one, is
    asked what remains).
 
