@@ -114,6 +114,24 @@ def affirmed(text: str) -> str:
 
 
 @cache
+def _repairs() -> re.Pattern[str]:
+    phrases = sorted(load_prompt("semantic.toml")["content"]["repairs"], key=len, reverse=True)
+    body = "|".join(r"[\s,.]+".join(map(re.escape, p.split())) for p in phrases)
+    return re.compile(rf"\b(?:{body})\b", re.IGNORECASE)
+
+
+def repaired(text: str) -> str:
+    """The request as corrected while it was said: what follows the last correction ("go to the sink,
+    no wait, the fridge": "the fridge"), when that says something; else the words as said ("no, wait
+    here" is a stop)."""
+    cuts = [m.end() for m in _repairs().finditer(text.replace("\u2019", "'"))]
+    if not cuts:
+        return text
+    rest = text[cuts[-1] :].strip(" ,.;:!-\u2026")
+    return rest if content_words(rest) else text
+
+
+@cache
 def _destination_cues() -> tuple[frozenset[str], frozenset[str]]:
     data = load_prompt("semantic.toml")["content"]
     return frozenset(data["destination_words"]), frozenset(data["determiners"])

@@ -38,6 +38,7 @@ from core.language.semantic.cues import (
     affirmed,
     names_a_destination,
     names_said,
+    repaired,
     robot_words,
     said_alone,
     shared_name,
@@ -171,6 +172,10 @@ class GroundedInterpreter:
     def _decide(self, text: str, world: World, snapshot: Snapshot | None, rng: random.Random | None) -> Decision:
         rules = self.rules.interpret(text, world, snapshot, rng)
         memory, self.last_ranking = self.memory, []
+        if rules.query == "invalid":
+            return rules  # refused as a whole: a correction at its end does not let it through
+        if (fixed := repaired(text)) != text:  # "go to the sink, no wait, the fridge": what follows
+            text, rules = fixed, self.rules.interpret(fixed, world, snapshot, rng)
         if rules.query == "invalid" or rules.action == "stop":
             return rules
         if memory.asked:
