@@ -10,9 +10,10 @@ import itertools
 import re
 from functools import cache
 
-from core.language.rules.text import load_prompt, stem, words
+from core.language.rules.clauses import has_cue, occurrences
+from core.language.rules.text import find, load_prompt, stem, words
 from core.language.semantic.grounder import content_words
-from core.world import World
+from core.world import Waypoint, World
 
 
 @cache
@@ -25,27 +26,30 @@ def _followups() -> dict[str, tuple[tuple[str, ...], ...]]:
     return out
 
 
+def _names(wp: Waypoint) -> tuple[str, ...]:
+    """The names a waypoint goes by: its name, its id in words, its aliases."""
+    return (wp.name, wp.id.replace("_", " "), *wp.aliases)
+
+
+def _stems(text: str) -> list[str]:
+    return [stem(w) for w in words(text)]
+
+
 def names_said(text: str, world: World) -> dict[str, int]:
     """Each waypoint whose name, id or an alias the words contain, with the longest such one's length."""
-    stems = [stem(w) for w in words(text)]
+    stems = _stems(text)
     out: dict[str, int] = {}
     for wp in world.waypoints:
-        for phrase in (wp.name, wp.id.replace("_", " "), *wp.aliases):
-            cue = [stem(w) for w in words(phrase)]
-            n = len(cue)
-            if n and n > out.get(wp.id, 0) and any(stems[i : i + n] == cue for i in range(len(stems) - n + 1)):
-                out[wp.id] = n
+        for phrase in _names(wp):
+            cue = _stems(phrase)
+            if len(cue) > out.get(wp.id, 0) and find(stems, cue) >= 0:
+                out[wp.id] = len(cue)
     return out
 
 
 def _phrase_in(cue: list[str], texts: tuple[str, ...]) -> bool:
     """Whether the stemmed words ``cue`` occur, in order, in one of ``texts``."""
-    n = len(cue)
-    for t in texts:
-        s = [stem(w) for w in words(t)]
-        if any(s[i : i + n] == cue for i in range(len(s) - n + 1)):
-            return True
-    return False
+    return any(find(_stems(t), cue) >= 0 for t in texts)
 
 
 def shared_name(text: str, world: World, target: str) -> tuple[tuple[str, ...], str]:
@@ -56,33 +60,25 @@ def shared_name(text: str, world: World, target: str) -> tuple[tuple[str, ...], 
     names of the bedroom TV and the descriptions of the wardrobe and the desk: it names a room, and
     "to get changed" says which of its places. "Go to the bed" names the bed alone.
     """
-    wp = world.waypoint(target)
     ws = words(text)
     stems = [stem(w) for w in ws]
     others = [o for o in world.waypoints if o.id != target]
     said: list[list[str]] = []
-    for phrase in (wp.name, wp.id.replace("_", " "), *wp.aliases):
-        cue = [stem(w) for w in words(phrase)]
-        n = len(cue)
-        if not n or not any(stems[i : i + n] == cue for i in range(len(stems) - n + 1)):
+    for phrase in _names(world.waypoint(target)):
+        cue = _stems(phrase)
+        if find(stems, cue) < 0:
             continue
-        if not any(_phrase_in(cue, (o.name, o.id.replace("_", " "), *o.aliases)) for o in others):
+        if not any(_phrase_in(cue, _names(o)) for o in others):
             return (), ""  # a name of the target's own ("bed", "double bed")
         said.append(cue)
     if not said:
         return (), ""
     room = tuple(
-        p.id
-        for p in world.waypoints
-        if p.id == target
-        or any(_phrase_in(c, (p.name, p.id.replace("_", " "), *p.aliases, p.description)) for c in said)
+        p.id for p in world.waypoints if p.id == target or any(_phrase_in(c, (*_names(p), p.description)) for c in said)
     )
     keep = [True] * len(ws)
-    for cue in said:
-        n = len(cue)
-        for i in range(len(stems) - n + 1):
-            if stems[i : i + n] == cue:
-                keep[i : i + n] = [False] * n
+    for i, n in occurrences(stems, said):
+        keep[i : i + n] = [False] * n
     return room, " ".join(w for w, k in zip(ws, keep, strict=True) if k)
 
 
@@ -96,9 +92,7 @@ def _denials() -> tuple[tuple[str, ...], ...]:
 
 def _denied(part: str) -> bool:
     ws = words(part)
-    return (ws[:1] == ["not"]) or any(
-        tuple(ws[i : i + len(d)]) == d for d in _denials() for i in range(len(ws) - len(d) + 1)
-    )
+    return ws[:1] == ["not"] or has_cue(ws, _denials())
 
 
 def affirmed(text: str) -> str:
