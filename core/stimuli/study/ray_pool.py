@@ -27,12 +27,10 @@ class _Narrator:
 
     def __init__(self, llm: str) -> None:
         self.llm = llm
-        backend = jobs.study_backend(llm)
-        self.narrator, self.model_sha256 = backend.narrator, backend.model_hash
+        self.backend = jobs.study_backend(llm)
 
     def narrate(self, behaviour: dict[str, Any], frame: str, llm: str, model_sha256: str = "") -> dict[str, Any]:
-        jobs.check_model(self.model_sha256, model_sha256, f"narrating in {frame}")
-        return jobs.narrate(behaviour, frame, llm, self.narrator)
+        return jobs.narrate(behaviour, frame, llm, self.backend, model_sha256)
 
 
 class RayPool:
