@@ -42,6 +42,7 @@ SETS = {
     "held-out 7": DATA / "indirect_heldout7.toml",  # 80, by a helper, blind, before the sixth round
     "held-out 8": DATA / "indirect_heldout8.toml",  # 80, by a helper, blind, before the seventh round
     "held-out 9": DATA / "indirect_heldout9.toml",  # 80, by a helper, blind, before the eighth round
+    "held-out 10": DATA / "indirect_heldout10.toml",  # 80, by a helper, blind, before the ninth round
 }
 
 
