@@ -322,11 +322,14 @@ class GroundedInterpreter:
 
     def _told_apart(self, text: str, world: World, a: str, b: str) -> str:
         """Of two places that share knowledge (two televisions), the one the words favour on what is
-        each one's own ("... on the big screen with the guests"), or "" (the words say only what both have)."""
+        each one's own ("... on the big screen with the guests"), or "" when the words say only what
+        both have: what they share fits them at least as well ("let's catch the evening news")."""
         if not self.grounder.share(world, a, b):
             return ""
         (top, s1), (_, s2) = self.grounder.rank(text, world, among=(a, b), distinct=True)
-        return top if s1 - s2 >= self.thresholds.distinct_margin else ""
+        if s1 - s2 < self.thresholds.distinct_margin:
+            return ""
+        return top if s1 > self.grounder.shared_fit(text, world, a, b) else ""
 
     # ---------------------------------------------------------------- the dialogue
 

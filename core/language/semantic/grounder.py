@@ -185,6 +185,13 @@ class SemanticGrounder:
             places = _distinct(places)
         return self._rank(text, world, places)
 
+    def shared_fit(self, text: str, world: World, a: str, b: str) -> float:
+        """The score of the words against the phrases waypoints ``a`` and ``b`` have in common (0 if
+        none): how well what both offer alike ("the evening news") explains the request."""
+        places = [p for p in self.prepare(world) if p.id in (a, b)]
+        common = _common(places)
+        return self._rank(text, world, [common])[0][1] if common is not None else 0.0
+
     def rank_unserved(self, text: str, world: World) -> tuple[list[tuple[str, float]], float]:
         """:meth:`rank` of every waypoint, and the score of what the world lacks (its ``unserved``
         list, scored as one more place; 0 without one): a request it fits better than any place
@@ -244,22 +251,31 @@ def _top_mean(cosines: np.ndarray, k: int) -> float:
     return float(np.mean(np.partition(cosines, cosines.size - k)[-k:]))
 
 
+def _subset(p: _Place, keep: list[int], place_id: str | None = None) -> _Place:
+    """``p`` with only its phrases at ``keep``."""
+    idx = np.array(keep)
+    return _Place(
+        place_id or p.id,
+        tuple(p.phrases[i] for i in keep),
+        None if p.vectors is None else p.vectors[idx],
+        None if p.sentences is None else p.sentences[idx],
+    )
+
+
+def _common(places: list[_Place]) -> _Place | None:
+    """The phrases every one of ``places`` has, as one place of its own (None if they share none)."""
+    if not places:
+        return None
+    first, rest = places[0], [{ph.lower() for ph in q.phrases} for q in places[1:]]
+    keep = [i for i, ph in enumerate(first.phrases) if all(ph.lower() in r for r in rest)]
+    return _subset(first, keep, "shared") if keep else None
+
+
 def _distinct(places: list[_Place]) -> list[_Place]:
     """Each place with only the phrases no other of ``places`` has (all of them if none is left)."""
     out = []
     for p in places:
         others = {ph.lower() for q in places if q is not p for ph in q.phrases}
         keep = [i for i, ph in enumerate(p.phrases) if ph.lower() not in others]
-        if not keep or len(keep) == len(p.phrases):
-            out.append(p)
-            continue
-        idx = np.array(keep)
-        out.append(
-            _Place(
-                p.id,
-                tuple(p.phrases[i] for i in keep),
-                None if p.vectors is None else p.vectors[idx],
-                None if p.sentences is None else p.sentences[idx],
-            )
-        )
+        out.append(p if not keep or len(keep) == len(p.phrases) else _subset(p, keep))
     return out

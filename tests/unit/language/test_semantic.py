@@ -334,11 +334,23 @@ def test_shared_knowledge_ties_the_two_tvs_and_their_own_words_tell_them_apart(g
     g = gi.grounder
     house = world("small_house")
     assert g.share(house, "tv", "bedroom_tv") and not g.share(house, "tv", "fridge")
-    q = say(gi, "I'd like to watch the news.")
-    assert (q.action, q.query, set(q.options)) == ("chat", "clarify", {"tv", "bedroom_tv"}), q
+    # Words that say only what both have ask, even where one's own phrases happen to lie a little
+    # nearer (the bedroom TV's "Champions League highlights under the covers"; the tap's water).
+    for text, pair in [
+        ("I'd like to watch the news.", {"tv", "bedroom_tv"}),
+        ("Let's catch the evening news.", {"tv", "bedroom_tv"}),
+        ("Could I get a glass of water, please?", {"sink", "fridge"}),
+    ]:
+        gi.reset()
+        q = say(gi, text)
+        assert (q.action, q.query, set(q.options)) == ("chat", "clarify", pair), (text, q)
+        a, b = sorted(pair)
+        assert g.shared_fit(text, house, a, b) > g.rank(text, house, among=(a, b), distinct=True)[1][1]
+    assert g.shared_fit("I'd like to watch the news.", house, "tv", "fridge") == 0.0
     for text, expect in [
         ("Put the evening news on the big screen for the whole family.", "tv"),
         ("The evening news, please, propped up on my pillows in bed before I sleep.", "bedroom_tv"),
+        ("I need to boil some water for the pasta.", "stove"),
     ]:
         gi.reset()
         d = say(gi, text)
