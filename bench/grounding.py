@@ -40,8 +40,8 @@ SETS = {
     "held-out 5": DATA / "indirect_heldout5.toml",  # 80, by a helper, blind, before the fourth round
     "held-out 6": DATA / "indirect_heldout6.toml",  # 80, by a helper, blind, before the fifth round
     "held-out 7": DATA / "indirect_heldout7.toml",  # 80, by a helper, blind, before the sixth round
-    "held-out 8": DATA / "indirect_heldout8.toml",  # 80, by a helper, blind, before the seventh round
-    "held-out 9": DATA / "indirect_heldout9.toml",  # 80, by a helper, blind, before the eighth round
+    "held-out 8": DATA / "indirect_heldout8.toml",  # 80, blind before the seventh round; tuned on in the ninth
+    "held-out 9": DATA / "indirect_heldout9.toml",  # 80, blind before the eighth round; tuned on in the ninth
     "held-out 10": DATA / "indirect_heldout10.toml",  # 80, by a helper, blind, before the ninth round
 }
 

@@ -69,9 +69,9 @@ class Thresholds:
 # together, 339 requests, through this very code (grids of the floor, the ask margin, the rules'
 # bonus, the unserved margin and, in the fifth, the weak-but-clear floor and its margin, scored as
 # right minus three times wrong places); held-out sets 4, 5 and 6, each written blind before a
-# round, were never tuned on (README: what was seen of them). Only "combined", the default, was
-# tuned: the single-model rows are first guesses on the same scale, for comparison.
-# The scores of the modes are on different scales (static-word cosines run higher), hence one row each.
+# round, were never tuned on (README: what was seen of them); a ninth-round grid of floor, ask and
+# clear margins on 499 requests (held-out 8 and 9 added) kept these. Only "combined" was tuned: the
+# single-model rows are first guesses, each on its mode's scale (static-word cosines run higher).
 THRESHOLDS = {
     "wordllama": Thresholds(floor=0.40, floor_named=0.80, ask_margin=0.06, ask_floor=0.30),
     # MiniLM's cosines are compressed (an unrelated place still scores ~0.3), hence its higher floor.
@@ -322,8 +322,7 @@ class GroundedInterpreter:
 
     def _told_apart(self, text: str, world: World, a: str, b: str) -> str:
         """Of two places that share knowledge (two televisions), the one the words favour on what is
-        each one's own ("... on the big screen with the guests"), or "" when the words say only what
-        both have: what they share fits them at least as well ("let's catch the evening news")."""
+        its own ("... on the big screen with the guests"), or "" when what both have fits as well."""
         if not self.grounder.share(world, a, b):
             return ""
         (top, s1), (_, s2) = self.grounder.rank(text, world, among=(a, b), distinct=True)

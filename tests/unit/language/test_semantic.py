@@ -124,24 +124,25 @@ def test_direct_commands_stay_all_right():
 
 
 def test_indirect_sets_hold_their_measured_floors():
-    # Measured (bench/grounding.py, the default mode "combined", the rules inside), issue #15's seventh
-    # round: tuning 39/40 (1 wrong place), held-out 2 33/40 (3), held-out 3 66/72 (2), held-out 4
-    # 68/80 (3), held-out 5 65/80 (5; 4 and 5 never tuned on, their totals seen), held-out 6 63/80
-    # (3), held-out 7 65/80 (6; blind before the sixth round), and held-out 8 69/80 (5), written
-    # blind before the seventh round, and held-out 9 65/80 (5), written blind before the eighth and
+    # Measured (bench/grounding.py, the default mode "combined", the rules inside), issue #15's ninth
+    # round: tuning 39/40 (1 wrong place), held-out 2 33/40 (3), held-out 3 67/72 (1), held-out 4
+    # 68/80 (3), held-out 5 67/80 (3; 4 and 5 never tuned on, their totals seen), held-out 6 64/80
+    # (2), held-out 7 65/80 (5; blind before the sixth round), held-out 8 71/80 (3) and 9 67/80 (3),
+    # tuned on in the ninth round, and held-out 10 65/80 (4), written blind before the ninth and
     # measured once after it. The targets (0.9 right, at most 1 wrong
     # place in 40) are not met: these floors guard what there is (the first held-out set and tuning
     # set 2 are left to the benchmark).
     floors = {
         "tuning": (0.97, 1),
         "held-out 2": (0.82, 3),
-        "held-out 3": (0.91, 2),
+        "held-out 3": (0.93, 1),
         "held-out 4": (0.85, 3),
-        "held-out 5": (0.81, 5),
-        "held-out 6": (0.78, 3),
-        "held-out 7": (0.81, 6),
-        "held-out 8": (0.86, 5),
-        "held-out 9": (0.81, 5),
+        "held-out 5": (0.83, 3),
+        "held-out 6": (0.80, 2),
+        "held-out 7": (0.81, 5),
+        "held-out 8": (0.88, 3),
+        "held-out 9": (0.83, 3),
+        "held-out 10": (0.81, 4),
     }
     for name, (right, wrong) in floors.items():
         s = score(GroundedInterpreter(), load_cases(SETS[name]))
