@@ -73,6 +73,9 @@ class Waypoint:
     # What is found or done here, as short phrases ("pay for books", "watch the football"):
     # common knowledge the semantic layer grounds indirect requests in.
     knowledge: tuple[str, ...] = ()
+    # Requests people made that meant this place, as they said them (the world file's [requests]):
+    # ranked on like the knowledge, kept apart from it (the model layer's prompt holds the knowledge).
+    requests: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -268,6 +271,7 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
         description = f.get("description", str, "")
         waypoints.append(Waypoint(wp_id, f.get("name", str), tuple(aliases), description, pose, tuple(knowledge)))
     waypoints = _shared_knowledge(top, source, waypoints)
+    waypoints = _requests(_Fields(source, "requests", top.get("requests", dict, {})), waypoints)
     unserved = top.get("unserved", list, [])
     if not all(isinstance(u, str) and u.strip() for u in unserved):
         top.fail("unserved", "expected a list of non-empty strings (what no place here has)")
@@ -314,6 +318,20 @@ def _shared_knowledge(top: _Fields, source: str, waypoints: list[Waypoint]) -> l
         for p in dict.fromkeys(places):
             wp = out[by_id[p]]
             out[by_id[p]] = replace(wp, knowledge=(*wp.knowledge, *knowledge))
+    return out
+
+
+def _requests(f: _Fields, waypoints: list[Waypoint]) -> list[Waypoint]:
+    """The [requests] table: waypoint id = requests people made that meant that place, as said."""
+    by_id = {wp.id: i for i, wp in enumerate(waypoints)}
+    out = list(waypoints)
+    for wp_id in f.table:
+        if wp_id not in by_id:
+            f.fail(wp_id, f"no waypoint {wp_id!r}; choose among {', '.join(by_id)}")
+        said = f.get(wp_id, list)
+        if not all(isinstance(r, str) and r.strip() for r in said):
+            f.fail(wp_id, "expected a list of non-empty strings (requests that meant this place)")
+        out[by_id[wp_id]] = replace(out[by_id[wp_id]], requests=tuple(said))
     return out
 
 

@@ -114,6 +114,20 @@ def test_shared_knowledge_is_each_places_alike(tmp_path):
     assert w.waypoint("door").knowledge == ("the way out", "a crate", "boxes")
 
 
+REQUESTS = """
+[requests]
+corner = ["I need somewhere to put this crate", "where do the boxes go?"]
+"""
+
+
+def test_requests_are_each_places_own_and_apart_from_its_knowledge(tmp_path):
+    w = load_world(_write(tmp_path, GOOD + REQUESTS))
+    corner = w.waypoint("corner")
+    assert corner.requests == ("I need somewhere to put this crate", "where do the boxes go?")
+    assert "where do the boxes go?" not in corner.knowledge
+    assert load_world(_write(tmp_path, GOOD)).waypoint("corner").requests == ()
+
+
 def test_a_good_world_file_loads(tmp_path):
     w = load_world(_write(tmp_path, GOOD))
     assert w.waypoint("corner").pose.yaw == pytest.approx(1.5708, abs=1e-4)
@@ -138,6 +152,12 @@ def test_a_good_world_file_loads(tmp_path):
         (lambda t: t + SHARED.replace('"door"]', '"attic"]'), "shared_knowledge[0].places: no waypoint 'attic'"),
         (lambda t: t + SHARED.replace('["a crate", "boxes"]', "[]"), "shared_knowledge[0].knowledge: expected a list"),
         (lambda t: 'unserved = ["a pool", ""]\n' + t, "unserved: expected a list of non-empty strings"),
+        (lambda t: t + REQUESTS.replace("corner =", "attic ="), "requests.attic: no waypoint 'attic'"),
+        (
+            lambda t: t + REQUESTS.replace('"where do the boxes go?"', '""'),
+            "requests.corner: expected a list of non-empty",
+        ),
+        (lambda t: t + "[requests]\ncorner = 'a crate'\n", "requests.corner: expected list"),
     ],
 )
 def test_bad_world_files_name_file_and_field(tmp_path, change, expect):

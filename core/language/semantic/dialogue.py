@@ -69,15 +69,15 @@ class Thresholds:
 # together, 339 requests, through this very code (grids of the floor, the ask margin, the rules'
 # bonus, the unserved margin and, in the fifth, the weak-but-clear floor and its margin, scored as
 # right minus three times wrong places); held-out sets 4, 5 and 6, each written blind before a
-# round, were never tuned on (README: what was seen of them); a ninth-round grid of floor, ask and
-# clear margins on 499 requests (held-out 8 and 9 added) kept these. Only "combined" was tuned: the
-# single-model rows are first guesses, each on its mode's scale (static-word cosines run higher).
+# round, were never tuned on (README: what was seen of them); a ninth-round grid on 499 requests kept
+# these; the tenth, with the worlds' [requests], raised the floor (cross-validated, five folds).
+# Only "combined" was tuned: the others are first guesses, each on its mode's scale.
 THRESHOLDS = {
     "wordllama": Thresholds(floor=0.40, floor_named=0.80, ask_margin=0.06, ask_floor=0.30),
     # MiniLM's cosines are compressed (an unrelated place still scores ~0.3), hence its higher floor.
     "minilm": Thresholds(floor=0.45, floor_named=0.70, ask_margin=0.08, ask_floor=0.25),
     "combined": Thresholds(
-        floor=0.42,
+        floor=0.45,
         floor_named=0.70,
         ask_margin=0.08,
         ask_floor=0.25,

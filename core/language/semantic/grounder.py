@@ -120,8 +120,9 @@ class _Prepared:
 
 
 def place_phrases(wp: Waypoint) -> tuple[str, ...]:
-    """A waypoint's own words, phrase by phrase: name, aliases, description, knowledge."""
-    texts = [wp.name, *wp.aliases, wp.description, *wp.knowledge]
+    """A waypoint's own words, phrase by phrase: name, aliases, description, knowledge, and the
+    requests people made that meant it."""
+    texts = [wp.name, *wp.aliases, wp.description, *wp.knowledge, *wp.requests]
     seen: list[str] = []
     for t in texts:
         t = " ".join(t.split())
