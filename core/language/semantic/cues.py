@@ -143,9 +143,19 @@ def a_kind_here(mentioned: str, world: World) -> bool:
 
 
 @cache
-def robot_words() -> frozenset[str]:
-    """Words that address the robot ("where are YOU going?")."""
-    return frozenset(load_prompt("semantic.toml")["content"]["robot_words"])
+def _robot_cues() -> tuple[frozenset[str], tuple[tuple[str, ...], ...]]:
+    data = load_prompt("semantic.toml")["content"]
+    return frozenset(data["robot_words"]), tuple(tuple(words(f)) for f in data["request_forms"])
+
+
+def addresses_the_robot(text: str) -> bool:
+    """Whether the words speak of the robot ("where are YOU going?"), a polite request form aside
+    ("someone rang the bell, can you see who it is?" asks for something done, not about the robot)."""
+    ws = words(text)
+    keep = [True] * len(ws)
+    for i, n in occurrences(ws, list(map(list, _robot_cues()[1]))):
+        keep[i : i + n] = [False] * n
+    return any(k and w in _robot_cues()[0] for w, k in zip(ws, keep, strict=True))
 
 
 def names_a_destination(text: str) -> bool:

@@ -35,11 +35,11 @@ from core.language.rules.interpreter import RulesInterpreter
 from core.language.rules.text import words
 from core.language.semantic.cues import (
     a_kind_here,
+    addresses_the_robot,
     affirmed,
     names_a_destination,
     names_said,
     repaired,
-    robot_words,
     said_alone,
     shared_name,
 )
@@ -216,7 +216,7 @@ class GroundedInterpreter:
         if self._named_in(text, world):
             return False
         if rules.query not in ("places", "greeting") and rules.reason == "question":
-            return not robot_words() & set(words(text))
+            return not addresses_the_robot(text)
         return rules.query == "places"
 
     def _by_meaning(

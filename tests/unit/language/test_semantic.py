@@ -451,6 +451,14 @@ def test_a_question_about_the_users_plans_is_grounded_and_one_about_the_robots_g
         gi.reset()
         d = say(gi, text, "bookstore")
         assert (d.action, d.query) == ("chat", query), (text, d)
+    # A polite request form ("could you ...") asks for something done, not about the robot.
+    gi.reset()
+    d = say(gi, "The doorbell just went, could you see who's there?")
+    assert (d.action, d.target) == ("move", "front_door"), d
+    for text, query in [("What can you do?", "capability"), ("Can you tell me where you are going?", "goal")]:
+        gi.reset()
+        d = say(gi, text)
+        assert (d.action, d.query) == ("chat", query), (text, d)
 
 
 def test_a_place_here_told_by_what_is_found_there_is_not_a_place_the_world_lacks(gi):
