@@ -32,7 +32,6 @@ from dataclasses import dataclass, field, replace
 
 from core.language.interfaces import Interpreter
 from core.language.rules.interpreter import RulesInterpreter
-from core.language.rules.text import words
 from core.language.semantic.cues import (
     a_kind_here,
     addresses_the_robot,
