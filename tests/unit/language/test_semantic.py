@@ -155,7 +155,7 @@ def test_indirect_sets_hold_their_measured_floors():
 def test_the_worlds_requests_come_from_the_sets_tuned_on_and_none_from_a_blind_one():
     # The [requests] of the world files are the requests of the sets tuned on, each under the place
     # it meant (both places of an "ask"): a blind set's request there would score it on itself.
-    tuned = ("tuning", "tuning 2", "held-out", "held-out 2", "held-out 3", "held-out 8", "held-out 9", "held-out 10", "held-out 11")
+    tuned = ("tuning", "tuning 2", "held-out", *(f"held-out {i}" for i in (2, 3, 8, 9, 10, 11)))
     blind = {n for n in SETS if n not in tuned}
     assert {"held-out 4", "held-out 7"} <= blind
     said = {c.say.strip().lower() for n in tuned for c in load_cases(SETS[n])}
