@@ -255,11 +255,11 @@ class GroundedInterpreter:
             # No other place comes near: a weaker fit is still the one meant. Not for a question, which
             # has an answer of its own to fall back on ("how long will it take?").
             floor = min(floor, t.floor_clear)
-        if s1 >= floor and lacking >= s1 + t.unserved_margin:
-            # What is asked for fits what the world lacks better than any place ("a cappuccino").
-            return unsure or Decision(
-                "chat", query="other", reason=f"meaning: not here (unserved {lacking:.2f}, best {best} {s1:.2f})"
-            )
+        if (s1 >= floor or rules.random_choice) and lacking >= s1 + t.unserved_margin:
+            # What is asked for fits what the world lacks better than any place ("a cappuccino"; "take me
+            # somewhere with coffee" is no random pick either).
+            lacks = Decision("chat", query="other", reason=f"meaning: not here (unserved {lacking:.2f}, {s1:.2f})")
+            return unsure if unsure is not None and unsure.action != "move" else lacks
         if s1 >= floor:
             if second and s2 >= t.ask_floor and s1 - s2 < t.ask_margin:
                 apart = self._told_apart(text, world, best, second)
@@ -291,14 +291,15 @@ class GroundedInterpreter:
         self, text: str, world: World, snapshot: Snapshot | None, rng: random.Random | None, rules: Decision
     ) -> Decision:
         """A place left to the robot, unless the words describe one clearly ("take me somewhere I can
-        learn about the pyramids", "surprise me with a dragon book"): the meaning's best place when it
-        clears the floor and leads by twice the margin at which the robot would ask."""
+        learn about the pyramids", "surprise me with a dragon book": the meaning's best place when it
+        clears the floor and leads by twice the ask margin) or what the world lacks (no move)."""
         if not content_words(text):
             return rules
         meant = self._by_meaning(text, world, snapshot, rng, rules, unsure=rules)
-        ranking = self.last_ranking
+        ranking, t = self.last_ranking, self.thresholds
         lead = ranking[0][1] - ranking[1][1] if len(ranking) > 1 else 0.0
-        if meant.action == "move" and meant is not rules and lead >= 2 * self.thresholds.ask_margin:
+        clear = meant.action == "move" and lead >= 2 * t.ask_margin
+        if meant is not rules and (clear or meant.query == "other"):  # the place described, or "not here"
             return meant
         self.last_ranking = []
         return rules

@@ -408,6 +408,11 @@ def test_what_the_world_lacks_fits_better_than_any_place_and_does_not_move(gi):
     for w, text in [(house, "I'd love a hot shower."), (shop, "I need the toilets.")]:
         gi.reset()
         assert gi.interpret(text, w, None, random.Random(0)).action == "chat", text
+    # A random pick ("take me somewhere") is none when the words ask for what is not here.
+    for text in ["take me somewhere with coffee", "Take me somewhere."]:
+        gi.reset()
+        d = gi.interpret(text, shop, None, random.Random(0))
+        assert (d.action == "move") is (text == "Take me somewhere."), (text, d)
     gi.reset()  # ... while what a place has still moves
     d = gi.interpret("I want to learn to bake sourdough bread.", shop, None, random.Random(0))
     assert (d.action, d.target) == ("move", "cookbooks"), d
