@@ -271,10 +271,11 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
         description = f.get("description", str, "")
         waypoints.append(Waypoint(wp_id, f.get("name", str), tuple(aliases), description, pose, tuple(knowledge)))
     waypoints = _shared_knowledge(top, source, waypoints)
-    waypoints = _requests(_Fields(source, "requests", top.get("requests", dict, {})), waypoints)
     unserved = top.get("unserved", list, [])
     if not all(isinstance(u, str) and u.strip() for u in unserved):
         top.fail("unserved", "expected a list of non-empty strings (what no place here has)")
+    waypoints, unmet = _requests(_Fields(source, "requests", top.get("requests", dict, {})), waypoints)
+    unserved = [*unserved, *unmet]
     _check_inside(spawn_f, "", spawn, x_min, x_max, y_min, y_max)
     materials = _materials(_Fields(source, "materials", top.get("materials", dict, {})))
     for box in boxes:
@@ -321,18 +322,22 @@ def _shared_knowledge(top: _Fields, source: str, waypoints: list[Waypoint]) -> l
     return out
 
 
-def _requests(f: _Fields, waypoints: list[Waypoint]) -> list[Waypoint]:
-    """The [requests] table: waypoint id = requests people made that meant that place, as said."""
+def _requests(f: _Fields, waypoints: list[Waypoint]) -> tuple[list[Waypoint], list[str]]:
+    """The [requests] table: waypoint id = requests people made that meant that place, as said; and
+    ``none`` = requests for what no place here has (they join the unserved list)."""
     by_id = {wp.id: i for i, wp in enumerate(waypoints)}
-    out = list(waypoints)
+    out, unmet = list(waypoints), []
     for wp_id in f.table:
-        if wp_id not in by_id:
-            f.fail(wp_id, f"no waypoint {wp_id!r}; choose among {', '.join(by_id)}")
+        if wp_id not in by_id and wp_id != "none":
+            f.fail(wp_id, f"no waypoint {wp_id!r}; choose among {', '.join(by_id)}, or none")
         said = f.get(wp_id, list)
         if not all(isinstance(r, str) and r.strip() for r in said):
             f.fail(wp_id, "expected a list of non-empty strings (requests that meant this place)")
-        out[by_id[wp_id]] = replace(out[by_id[wp_id]], requests=tuple(said))
-    return out
+        if wp_id == "none":
+            unmet = list(said)
+        else:
+            out[by_id[wp_id]] = replace(out[by_id[wp_id]], requests=tuple(said))
+    return out, unmet
 
 
 def _materials(f: _Fields) -> tuple[tuple[str, str], ...]:

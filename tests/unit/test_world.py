@@ -126,6 +126,11 @@ def test_requests_are_each_places_own_and_apart_from_its_knowledge(tmp_path):
     assert corner.requests == ("I need somewhere to put this crate", "where do the boxes go?")
     assert "where do the boxes go?" not in corner.knowledge
     assert load_world(_write(tmp_path, GOOD)).waypoint("corner").requests == ()
+    # "none": requests for what no place has, scored with the unserved list
+    w = load_world(_write(tmp_path, 'unserved = ["a pool"]\n' + GOOD + REQUESTS + 'none = ["is there a sauna?"]\n'))
+    assert w.unserved == ("a pool", "is there a sauna?") and all(
+        wp.requests != ("is there a sauna?",) for wp in w.waypoints
+    )
 
 
 def test_a_good_world_file_loads(tmp_path):
@@ -152,7 +157,10 @@ def test_a_good_world_file_loads(tmp_path):
         (lambda t: t + SHARED.replace('"door"]', '"attic"]'), "shared_knowledge[0].places: no waypoint 'attic'"),
         (lambda t: t + SHARED.replace('["a crate", "boxes"]', "[]"), "shared_knowledge[0].knowledge: expected a list"),
         (lambda t: 'unserved = ["a pool", ""]\n' + t, "unserved: expected a list of non-empty strings"),
-        (lambda t: t + REQUESTS.replace("corner =", "attic ="), "requests.attic: no waypoint 'attic'"),
+        (
+            lambda t: t + REQUESTS.replace("corner =", "attic ="),
+            "requests.attic: no waypoint 'attic'; choose among corner",
+        ),
         (
             lambda t: t + REQUESTS.replace('"where do the boxes go?"', '""'),
             "requests.corner: expected a list of non-empty",

@@ -125,25 +125,24 @@ def test_direct_commands_stay_all_right():
 
 def test_indirect_sets_hold_their_measured_floors():
     # Measured (bench/grounding.py, the default mode "combined", the rules inside), issue #15's
-    # eleventh round. The blind sets, whose requests are not in the world files: held-out 4 73/80 (3
-    # wrong places), 5 75/80 (3), 6 71/80 (1), 7 71/80 (4). The sets tuned on, whose requests are the
+    # eleventh round. The blind sets, whose requests are not in the world files: held-out 4 74/80 (2
+    # wrong places), 5 76/80 (3), 6 71/80 (1), 7 73/80 (2). The sets tuned on, whose requests are the
     # worlds' [requests] now (so these guard what is said there, not how far it carries): tuning
-    # 40/40, held-out 2 38/40 (2), 3 71/72 (1), 8 79/80 (1), 9 78/80 (2), 10 75/80 (3), 11 77/80 (2).
-    # The targets (0.9 right, at most 1 wrong place in 40) are met on no blind set (held-out 4 and 5:
-    # 91% and 94% right, 3 wrong places; 6: 89%, 1); the first held-out set and tuning set 2 are left
-    # to the benchmark.
+    # 40/40, held-out 2 39/40 (1), 3 71/72 (1), 8 80/80, 9 79/80 (1), 10 77/80 (1), 11 80/80. The
+    # targets (0.9 right, at most 1 wrong place in 40) are met on held-out 4 and 7; 5 has 3 wrong
+    # places, 6 is 89% right. The first held-out set and tuning set 2 are left to the benchmark.
     floors = {
         "tuning": (0.97, 1),
-        "held-out 2": (0.95, 2),
+        "held-out 2": (0.97, 1),
         "held-out 3": (0.98, 1),
-        "held-out 4": (0.91, 3),
-        "held-out 5": (0.93, 3),
+        "held-out 4": (0.92, 2),
+        "held-out 5": (0.95, 3),
         "held-out 6": (0.88, 1),
-        "held-out 7": (0.88, 4),
+        "held-out 7": (0.91, 2),
         "held-out 8": (0.98, 1),
-        "held-out 9": (0.97, 2),
-        "held-out 10": (0.93, 3),
-        "held-out 11": (0.96, 2),
+        "held-out 9": (0.98, 1),
+        "held-out 10": (0.96, 1),
+        "held-out 11": (0.98, 1),
     }
     for name, (right, wrong) in floors.items():
         s = score(GroundedInterpreter(), load_cases(SETS[name]))
@@ -164,6 +163,7 @@ def test_the_worlds_requests_come_from_the_sets_tuned_on_and_none_from_a_blind_o
         w = world(name)
         requests = {r.strip().lower() for wp in w.waypoints for r in wp.requests}
         assert len(requests) > 150 and requests <= said and not requests & unseen, name
+        assert not {u.strip().lower() for u in w.unserved} & unseen, name  # ... nor of its requests for none
     house = world("small_house")
     asked = [c for c in load_cases(SETS["held-out 9"]) if c.expect == "ask" and c.world == "small_house"]
     for c in asked:  # a request that could mean either place is under both
