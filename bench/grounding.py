@@ -42,8 +42,9 @@ SETS = {
     "held-out 7": DATA / "indirect_heldout7.toml",  # 80, by a helper, blind, before the sixth round
     "held-out 8": DATA / "indirect_heldout8.toml",  # 80, blind before the seventh round; tuned on in the ninth
     "held-out 9": DATA / "indirect_heldout9.toml",  # 80, blind before the eighth round; tuned on in the ninth
-    "held-out 10": DATA / "indirect_heldout10.toml",  # 80, by a helper, blind, before the ninth round
-    "held-out 11": DATA / "indirect_heldout11.toml",  # 80, by a helper, blind, before the tenth round
+    "held-out 10": DATA / "indirect_heldout10.toml",  # 80, blind before the ninth round; tuned on in the eleventh
+    "held-out 11": DATA / "indirect_heldout11.toml",  # 80, blind before the tenth round; tuned on in the eleventh
+    "held-out 12": DATA / "indirect_heldout12.toml",  # 80, by a helper, blind, before the eleventh round
 }
 
 
