@@ -151,11 +151,12 @@ def _robot_cues() -> tuple[frozenset[str], tuple[tuple[str, ...], ...]]:
 def addresses_the_robot(text: str) -> bool:
     """Whether the words speak of the robot ("where are YOU going?"), a polite request form aside
     ("someone rang the bell, can you see who it is?" asks for something done, not about the robot)."""
+    robot, forms = _robot_cues()
     ws = words(text)
     keep = [True] * len(ws)
-    for i, n in occurrences(ws, list(map(list, _robot_cues()[1]))):
+    for i, n in occurrences(ws, forms):
         keep[i : i + n] = [False] * n
-    return any(k and w in _robot_cues()[0] for w, k in zip(ws, keep, strict=True))
+    return any(k and w in robot for w, k in zip(ws, keep, strict=True))
 
 
 def names_a_destination(text: str) -> bool:
