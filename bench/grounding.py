@@ -36,6 +36,9 @@ SETS = {
     "held-out 2": DATA / "indirect_heldout2.toml",  # blind to everything after that
     "held-out 3": DATA / "indirect_heldout3.toml",  # written before MiniLM; tuned on in the third round
     "tuning 2": DATA / "indirect_tuning2.toml",  # 120 more, by a helper for the third round, tuned on
+    "tuning 3": DATA / "indirect_tuning3.toml",  # 120, by a helper for the twelfth round (short, everyday)
+    "tuning 4": DATA / "indirect_tuning4.toml",  # 120, by a helper for the twelfth round (many speakers)
+    "tuning 5": DATA / "indirect_tuning5.toml",  # 120, by a helper for the twelfth round (little stories)
     "held-out 4": DATA / "indirect_heldout4.toml",  # 80, by a helper, blind, before the third round
     "held-out 5": DATA / "indirect_heldout5.toml",  # 80, by a helper, blind, before the fourth round
     "held-out 6": DATA / "indirect_heldout6.toml",  # 80, by a helper, blind, before the fifth round
@@ -44,7 +47,7 @@ SETS = {
     "held-out 9": DATA / "indirect_heldout9.toml",  # 80, blind before the eighth round; tuned on in the ninth
     "held-out 10": DATA / "indirect_heldout10.toml",  # 80, blind before the ninth round; tuned on in the eleventh
     "held-out 11": DATA / "indirect_heldout11.toml",  # 80, blind before the tenth round; tuned on in the eleventh
-    "held-out 12": DATA / "indirect_heldout12.toml",  # 80, by a helper, blind, before the eleventh round
+    "held-out 12": DATA / "indirect_heldout12.toml",  # 80, blind before the eleventh round; tuned on in the twelfth
 }
 
 
