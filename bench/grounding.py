@@ -48,6 +48,7 @@ SETS = {
     "held-out 10": DATA / "indirect_heldout10.toml",  # 80, blind before the ninth round; tuned on in the eleventh
     "held-out 11": DATA / "indirect_heldout11.toml",  # 80, blind before the tenth round; tuned on in the eleventh
     "held-out 12": DATA / "indirect_heldout12.toml",  # 80, blind before the eleventh round; tuned on in the twelfth
+    "held-out 13": DATA / "indirect_heldout13.toml",  # 80, by a helper, blind, before the twelfth round
 }
 
 

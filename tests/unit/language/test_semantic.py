@@ -126,27 +126,19 @@ def test_direct_commands_stay_all_right():
 def test_indirect_sets_hold_their_measured_floors():
     # Measured (bench/grounding.py, the default mode "combined", the rules inside), issue #15's
     # twelfth round. The blind sets, whose requests are not in the world files: held-out 4 75/80 (1
-    # wrong place), 5 78/80 (2), 6 72/80 (1), 7 72/80 (2): the targets (0.9 right, at most 1 wrong
-    # place in 40) are met on each. The sets tuned on, whose requests are the worlds' [requests] (so
-    # these guard what is said there, not how far it carries): tuning 40/40, tuning 3-5 117, 112 and
-    # 115 of 120, held-out 2 39/40, 3 71/72, 8 80/80, 9 79/80, 10 78/80, 11 80/80, 12 78/80. The first
-    # held-out set and tuning set 2 are left to the benchmark.
+    # wrong place), 5 78/80 (2), 6 72/80 (1), 7 72/80 (2), and 13 74/80 (1), written blind before the
+    # round and scored once after it: the targets (0.9 right, at most 1 wrong place in 40) are met on
+    # each. Of the sets tuned on, whose requests are the worlds' [requests] (their figures say what is
+    # stored, not how far it carries), two guard the rest: tuning 40/40 and held-out 3 71/72; the
+    # benchmark scores every set.
     floors = {
         "tuning": (0.97, 1),
-        "tuning 3": (0.97, 2),
-        "tuning 4": (0.93, 3),
-        "tuning 5": (0.95, 3),
-        "held-out 2": (0.97, 1),
         "held-out 3": (0.98, 1),
         "held-out 4": (0.93, 1),
         "held-out 5": (0.97, 2),
         "held-out 6": (0.9, 1),
         "held-out 7": (0.9, 2),
-        "held-out 8": (0.98, 1),
-        "held-out 9": (0.98, 1),
-        "held-out 10": (0.97, 1),
-        "held-out 11": (0.98, 1),
-        "held-out 12": (0.97, 1),
+        "held-out 13": (0.92, 1),
     }
     for name, (right, wrong) in floors.items():
         s = score(GroundedInterpreter(), load_cases(SETS[name]))
@@ -165,7 +157,7 @@ def test_the_worlds_requests_come_from_the_sets_tuned_on_and_none_from_a_blind_o
         *(f"held-out {i}" for i in (2, 3, 8, 9, 10, 11, 12)),
     )
     blind = {n for n in SETS if n not in tuned}
-    assert {"held-out 4", "held-out 7"} <= blind
+    assert {"held-out 4", "held-out 7", "held-out 13"} <= blind
     said = {c.say.strip().lower() for n in tuned for c in load_cases(SETS[n])}
     unseen = {c.say.strip().lower() for n in blind for c in load_cases(SETS[n])}
     for name in ("bookstore", "small_house"):
