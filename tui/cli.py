@@ -11,6 +11,11 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from core.language.backends import Backend
+    from core.world import World
 
 
 class UsageError(Exception):
@@ -305,6 +310,24 @@ def cmd_audit(args: argparse.Namespace) -> int:
     return 0 if report.get("ok") else 1
 
 
+def _prepare_meaning(backend: Backend, worlds: list[World], quiet: bool) -> None:
+    """Encode and keep on disk the semantic layer's phrases of each world (MiniLM: about half a
+    minute for both worlds on a 2-core machine the first time), so that a first session's first
+    indirect request does not wait for them."""
+    import time
+
+    from core.language.semantic.dialogue import GroundedInterpreter
+
+    if not isinstance(backend.interpreter, GroundedInterpreter):
+        return
+    for world in worlds:
+        t0 = time.monotonic()
+        n = sum(len(p.phrases) for p in backend.interpreter.grounder.prepare(world))
+        if not quiet:
+            done = f"{n} phrases ready"
+            print(f"  {world.name:<12} {'meaning':<13} {done:<32} {time.monotonic() - t0:6.2f} s", flush=True)
+
+
 def cmd_prepare(args: argparse.Namespace) -> int:
     from core.language.backends import BackendError, make_backend
     from core.language.types import Frame
@@ -322,9 +345,10 @@ def cmd_prepare(args: argparse.Namespace) -> int:
     except BackendError as exc:
         raise UsageError(str(exc)) from None
     try:
+        _prepare_meaning(backend, worlds, quiet=args.json)
         caches = {e.cache_dir for e in backend.local_engines()}
         if not caches:
-            print(f"{backend.describe()}: nothing to prepare (only an in-process model evaluates its prompts ahead)")
+            print(f"{backend.describe()}: no prompts to prepare (only an in-process model evaluates its prompts ahead)")
             return 0
         if None in caches:
             raise UsageError("the prompt cache is off (MENTALIST_CACHE_DIR is set empty): nothing would be kept")

@@ -671,11 +671,25 @@ def test_prepare_keeps_the_prompts_a_later_session_starts_with(monkeypatch, tmp_
         b.close()
 
 
+def test_prepare_encodes_the_semantic_layers_phrases_for_any_backend_that_has_it(capsys):
+    from core.language.backends import with_meaning
+    from tui.cli import _prepare_meaning
+
+    _prepare_meaning(make_backend("rules"), [world("small_house")], quiet=False)  # no semantic layer
+    assert capsys.readouterr().out == ""
+    backend = with_meaning(make_backend("rules"))
+    _prepare_meaning(backend, [world("small_house")], quiet=False)
+    out = capsys.readouterr().out
+    assert "small_house  meaning" in out and "phrases ready" in out, out
+    places = backend.interpreter.grounder.prepare(world("small_house"))
+    assert f"{sum(len(p.phrases) for p in places)} phrases ready" in out
+
+
 def test_prepare_says_what_it_cannot_do(monkeypatch, capsys):
     from tui.cli import main
 
     assert main(["prepare", "--llm", "rules"]) == 0
-    assert "nothing to prepare" in capsys.readouterr().out
+    assert "no prompts to prepare" in capsys.readouterr().out
     assert main(["prepare", "--llm", "rules", "--world", "atlantis"]) == 2
     assert "unknown world 'atlantis'" in capsys.readouterr().err
     assert main(["prepare", "--llm", "rules", "--frames", "poetic"]) == 2
