@@ -147,18 +147,15 @@ def test_indirect_sets_hold_their_measured_floors():
     assert rules.accuracy < 0.4  # the layer is what lifts it (rules alone: 24/72)
 
 
-def test_the_worlds_requests_come_from_the_sets_tuned_on_and_none_from_a_blind_one():
-    # The [requests] of the world files are the requests of the sets tuned on, each under the place
-    # it meant (both places of an "ask"): a blind set's request there would score it on itself.
-    tuned = (
-        "tuning",
-        *(f"tuning {i}" for i in (2, 3, 4, 5)),
-        "held-out",
-        *(f"held-out {i}" for i in (2, 3, 8, 9, 10, 11, 12)),
-    )
-    blind = {n for n in SETS if n not in tuned}
-    assert {"held-out 4", "held-out 7", "held-out 13"} <= blind
-    said = {c.say.strip().lower() for n in tuned for c in load_cases(SETS[n])}
+def test_the_worlds_requests_come_from_the_sets_tuned_on_and_none_from_a_blind_one(capsys):
+    # The [requests] of the world files are the requests of the sets tuned on (bench/requests.py),
+    # each under the place it meant (both places of an "ask"): a blind set's request there would
+    # score it on itself.
+    from bench.requests import TUNED, blind_sets, main
+
+    blind = set(blind_sets())
+    assert {"held-out 4", "held-out 7", "held-out 13"} <= blind and not blind & set(TUNED)
+    said = {c.say.strip().lower() for n in TUNED for c in load_cases(SETS[n])}
     unseen = {c.say.strip().lower() for n in blind for c in load_cases(SETS[n])}
     for name in ("bookstore", "small_house"):
         w = world(name)
@@ -169,6 +166,22 @@ def test_the_worlds_requests_come_from_the_sets_tuned_on_and_none_from_a_blind_o
     asked = [c for c in load_cases(SETS["held-out 9"]) if c.expect == "ask" and c.world == "small_house"]
     for c in asked:  # a request that could mean either place is under both
         assert all(c.say in house.waypoint(o).requests for o in c.options), c
+    assert main(["--check"]) == 0, capsys.readouterr().out  # the tables are as the sets make them
+
+
+def test_a_requests_table_replaces_the_old_one_and_loads(tmp_path):
+    from bench.requests import WORLDS, render
+    from core.world import load_world
+
+    text = (WORLDS / "small_house.toml").read_text(encoding="utf-8")
+    table = {"sofa": ['my feet hurt, I need a "proper" seat'], "none": ["is there a sauna?"]}
+    new = render(text, table)
+    assert render(new, table) == new and new.count("[requests]") == 1
+    path = tmp_path / "small_house.toml"
+    path.write_text(new, encoding="utf-8")
+    w = load_world(path)
+    assert w.waypoint("sofa").requests == ('my feet hurt, I need a "proper" seat',) and w.waypoint("bed").requests == ()
+    assert w.unserved[-1] == "is there a sauna?"
 
 
 def test_language_held_out_set_does_not_regress():
