@@ -90,13 +90,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     check = "--check" in (sys.argv[1:] if argv is None else argv)
     stale = []
     for path in sorted(WORLDS.glob("*.toml")):
-        text = path.read_text(encoding="utf-8")
-        new = render(text, requests_table(path.stem))
+        text, table = path.read_text(encoding="utf-8"), requests_table(path.stem)
+        new = render(text, table)
         if new != text:
             stale.append(path.name)
             if not check:
                 path.write_text(new, encoding="utf-8")
-        n = sum(len(v) for v in requests_table(path.stem).values())
+        n = sum(len(v) for v in table.values())
         print(f"{path.name}: {n} requests{' (stale)' if check and path.name in stale else ''}")
     return 1 if check and stale else 0
 

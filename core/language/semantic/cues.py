@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import re
+from collections.abc import Iterable, Sequence
 from functools import cache
 
 from core.language.rules.clauses import has_cue, occurrences
@@ -47,6 +48,14 @@ def names_said(text: str, world: World) -> dict[str, int]:
     return out
 
 
+def _uncovered(seq: list[str], cues: Iterable[Sequence[str]]) -> list[bool]:
+    """For each item of ``seq``, whether no occurrence of one of ``cues`` covers it."""
+    keep = [True] * len(seq)
+    for i, n in occurrences(seq, cues):
+        keep[i : i + n] = [False] * n
+    return keep
+
+
 def _phrase_in(cue: list[str], texts: tuple[str, ...]) -> bool:
     """Whether the stemmed words ``cue`` occur, in order, in one of ``texts``."""
     return any(find(_stems(t), cue) >= 0 for t in texts)
@@ -76,10 +85,7 @@ def shared_name(text: str, world: World, target: str) -> tuple[tuple[str, ...], 
     room = tuple(
         p.id for p in world.waypoints if p.id == target or any(_phrase_in(c, (*_names(p), p.description)) for c in said)
     )
-    keep = [True] * len(ws)
-    for i, n in occurrences(stems, said):
-        keep[i : i + n] = [False] * n
-    return room, " ".join(w for w, k in zip(ws, keep, strict=True) if k)
+    return room, " ".join(w for w, k in zip(ws, _uncovered(stems, said), strict=True) if k)
 
 
 _CLAUSE = re.compile(r"[,;:.!?]+|\s(?:but|rather|instead)\s", re.IGNORECASE)
@@ -153,10 +159,7 @@ def addresses_the_robot(text: str) -> bool:
     ("someone rang the bell, can you see who it is?" asks for something done, not about the robot)."""
     robot, forms = _robot_cues()
     ws = words(text)
-    keep = [True] * len(ws)
-    for i, n in occurrences(ws, forms):
-        keep[i : i + n] = [False] * n
-    return any(k and w in robot for w, k in zip(ws, keep, strict=True))
+    return any(k and w in robot for w, k in zip(ws, _uncovered(ws, forms), strict=True))
 
 
 def names_a_destination(text: str) -> bool:

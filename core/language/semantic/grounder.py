@@ -220,8 +220,8 @@ class SemanticGrounder:
 
     def share(self, world: World, a: str, b: str) -> bool:
         """Whether waypoints ``a`` and ``b`` of ``world`` have phrases in common (shared knowledge)."""
-        texts = {p.id: {ph.lower() for ph in p.phrases} for p in self.prepare(world) if p.id in (a, b)}
-        return len(texts) == 2 and bool(texts[a] & texts[b])
+        places = [p for p in self.prepare(world) if p.id in (a, b)]
+        return len(places) == 2 and _common(places) is not None
 
     @staticmethod
     def _by_words(content: list[str], places: list[_Place]) -> np.ndarray:
