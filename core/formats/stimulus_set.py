@@ -11,7 +11,9 @@ A set is a folder::
     <task>/<frame>/transcript.jsonl, subtitles.vtt, subtitles.srt   (and burned-in videos, if built)
 
 An *item* is a task in one condition (``bare`` or a frame), named ``<task>/<condition>`` — its
-folder. A row of ``lists.csv`` shows an item in one view; the manifest's item entry says which
+folder. A set of several languages (a between-participants factor) has every item once per
+language, ``<task>/<language>/<condition>``, beside the task's one set of videos. A row of
+``lists.csv`` shows an item in one view; the manifest's item entry says which
 file is that view's video and which are its subtitles.
 """
 
@@ -38,7 +40,8 @@ VIEW_FILES = {"plan": "plan_view.mp4", "front": "front_view.mp4"}
 TRAJECTORY = "trajectory.png"
 TRANSCRIPT = "transcript.jsonl"
 SUBTITLES = {"vtt": "subtitles.vtt", "srt": "subtitles.srt"}
-LIST_COLUMNS = ("list_id", "position", "task", "condition", "view", "item")
+LIST_COLUMNS = ("list_id", "position", "task", "condition", "view", "item", "language")
+OLD_LIST_COLUMNS = LIST_COLUMNS[:-1]  # a set built before lists named their language: the manifest's language
 REBUILD = "rebuild it: mentalist stimuli build STUDY.toml --out DIR"
 
 
@@ -46,9 +49,10 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-def item_name(task: str, condition: str) -> str:
-    """An item's name and folder: ``<task>/<condition>``."""
-    return f"{task}/{condition}"
+def item_name(task: str, condition: str, language: str | None = None) -> str:
+    """An item's name and folder: ``<task>/<condition>``, or in a set of several languages
+    ``<task>/<language>/<condition>`` (``language`` given only there)."""
+    return f"{task}/{language}/{condition}" if language else f"{task}/{condition}"
 
 
 def safe_rel(rel: str) -> str:
@@ -95,9 +99,12 @@ class StudyInfo(_Model):
     authors: list[str] = []
     license: str | None = None
     # The participant's language (an IETF code: en, it): the pages, the instruments and the robot's words.
+    # In a set of several languages, the first of them.
     language: str = "en"
-    # The language files the set's words came from (their path in the source tree -> sha256).
+    # The language files the set's words came from (their path in the source tree -> sha256), of every language.
     language_files: dict[str, str] = {}
+    # Every language of the set, a between-participants factor (lists per language); [language] for one.
+    languages: list[str] = []
 
 
 class LanguageInfo(_Model):
@@ -175,12 +182,14 @@ class ItemFile(ItemEntry):
 
 
 class ListsInfo(_Model):
-    """The lists: how many, which belong to which group (a frame, or ``within``), each group's cells."""
+    """The lists: how many, which belong to which group (a frame, or ``within``; ``<language>/<frame>``
+    in a set of several languages), each group's cells, and which lists are in which language."""
 
     file: str = LISTS
     count: int
     groups: dict[str, list[int]]
     cells: dict[str, list[list[str]]]
+    languages: dict[str, list[int]] = {}
 
 
 class FrameMatch(_Model):
@@ -291,7 +300,8 @@ class ListRow(_Model):
     task: str
     condition: str  # bare or a frame
     view: str
-    item: str  # the item's name: <task>/<condition>
+    item: str  # the item's name: <task>/<condition> (<task>/<language>/<condition> in a set of several languages)
+    language: str = "en"  # the language the list is shown in: its items' words, pages and measures
     group: str = Field(default="", exclude=True)  # the list's group (not a column: the manifest's lists.groups)
 
     @property
@@ -309,8 +319,9 @@ def lists_csv(rows: Iterable[ListRow]) -> str:
     return buf.getvalue()
 
 
-def read_lists(path: Path | str, groups: dict[str, Sequence[int]] | None = None) -> list[ListRow]:
-    """The rows of ``lists.csv`` at ``path`` (with their group from ``groups``); FormatError otherwise."""
+def read_lists(path: Path | str, groups: dict[str, Sequence[int]] | None = None, language: str = "en") -> list[ListRow]:
+    """The rows of ``lists.csv`` at ``path`` (with their group from ``groups``); FormatError otherwise.
+    ``language``: the rows' language where the file has no ``language`` column (a set built before)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -319,13 +330,13 @@ def read_lists(path: Path | str, groups: dict[str, Sequence[int]] | None = None)
     except (OSError, UnicodeDecodeError) as exc:
         raise FormatError(f"{path}: cannot read it ({exc}); {REBUILD}") from None
     reader = csv.DictReader(io.StringIO(text))
-    if tuple(reader.fieldnames or ()) != LIST_COLUMNS:
+    if tuple(reader.fieldnames or ()) not in (LIST_COLUMNS, OLD_LIST_COLUMNS):
         raise FormatError(f"{path}: columns {reader.fieldnames}, expected {', '.join(LIST_COLUMNS)}; {REBUILD}")
     group_of = {i: g for g, ids in (groups or {}).items() for i in ids}
     rows = []
     for n, raw in enumerate(reader, start=2):
         try:
-            row = ListRow.model_validate(raw)
+            row = ListRow.model_validate({"language": language, **raw})
         except ValidationError as exc:
             raise describe(f"{path} line {n}", exc, REBUILD) from None
         rows.append(row.model_copy(update={"group": group_of.get(row.list_id, "")}))

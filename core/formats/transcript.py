@@ -45,6 +45,9 @@ class TranscriptLine(BaseModel):
     situation: str | None = None
     state: dict[str, Any] | None = None
     decision: dict[str, Any] | None = None  # user lines: what the command layer made of the words
+    # user lines of an item in another language than English: ``text`` is the study file's text in
+    # that language (what the subtitles show), ``command`` the English words the command layer read
+    command: str | None = None
     episode: EpisodeSpan | None = None  # robot lines about the past: the episode they talk about
 
     def to_dict(self) -> dict[str, Any]:

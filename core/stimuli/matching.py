@@ -120,7 +120,9 @@ def match_table(
     for task, frames in items.items():
         rows: dict[str, list[dict[str, Any]]] = {}
         for frame, lines in frames.items():
-            robot_cues = [c for c in ((cues or {}).get(task, {}).get(frame) or []) if c[2].startswith("ROBOT:")]
+            # the cues of the lines not the user's (one cue per line, in order: whatever the language's labels)
+            frame_cues = (cues or {}).get(task, {}).get(frame) or []
+            robot_cues = [c for c, line in zip(frame_cues, lines, strict=False) if line.get("role") != "user"]
             robot = _robot(lines)
             shown = [c[1] - c[0] for c in robot_cues] if len(robot_cues) == len(robot) else [None] * len(robot)
             rows[frame] = [_line_row(line, s) for line, s in zip(robot, shown, strict=True)]
@@ -160,22 +162,34 @@ def match_set(out: Path, study: Any) -> MatchTable:
     """A built set's match table (``study``: its :class:`~core.stimuli.study.design.Study`), with its
     subtitles written first: every frame of an item shows its lines for the same spans, each at least
     the longest frame's reading time plus :data:`EXPOSURE_MARGIN_S` (up to the next line)."""
-    from core.formats.stimulus_set import SUBTITLES, TRANSCRIPT, item_name
+    from core.formats.stimulus_set import TRANSCRIPT, item_name
     from core.formats.transcript import read_transcript
-    from core.stimuli.study.items import write_atomic
-    from core.stimuli.subtitles import item_cues, srt, vtt
+    from core.stimuli.subtitles import item_cues
 
     items: dict[str, dict[str, list[dict[str, Any]]]] = {}
     cues: dict[str, dict[str, list[tuple[float, float, str]]]] = {}
+    languages = getattr(study, "languages", ("en",))
     for task in study.tasks:
-        frames = {f: read_transcript(out / item_name(task.id, f) / TRANSCRIPT) for f in study.frames}
-        items[task.id], cues[task.id] = frames, item_cues(frames, 0.0)  # the videos start at the session's start
-        for frame, cue_list in cues[task.id].items():
-            folder = out / item_name(task.id, frame)
-            write_atomic(folder / SUBTITLES["vtt"], vtt(cue_list).encode())
-            write_atomic(folder / SUBTITLES["srt"], srt(cue_list).encode())
+        for lang in languages:
+            # one language: items by task; several: by <task>/<language> (each language's items matched apart)
+            folder_lang = lang if len(languages) > 1 else None
+            key = item_name(task.id, lang) if folder_lang else task.id
+            frames = {f: read_transcript(out / item_name(task.id, f, folder_lang) / TRANSCRIPT) for f in study.frames}
+            items[key], cues[key] = frames, item_cues(frames, 0.0, lang)  # the videos start at the session's start
+            for frame, cue_list in cues[key].items():
+                _write_subtitles(out / item_name(task.id, frame, folder_lang), cue_list)
     table = match_table(items, cues)
     return MatchTable(mode=study.matching, **table, problems=match_problems(items, table))
+
+
+def _write_subtitles(folder: Path, cue_list: list[tuple[float, float, str]]) -> None:
+    """An item's subtitle files (WebVTT and SubRip), each only when its bytes change."""
+    from core.formats.stimulus_set import SUBTITLES
+    from core.stimuli.study.items import write_atomic
+    from core.stimuli.subtitles import srt, vtt
+
+    write_atomic(folder / SUBTITLES["vtt"], vtt(cue_list).encode())
+    write_atomic(folder / SUBTITLES["srt"], srt(cue_list).encode())
 
 
 def match_problems(

@@ -33,7 +33,6 @@ from core.formats.stimulus_set import (
     StudyInfo,
     TaskEntry,
     dumps,
-    item_name,
     lists_csv,
 )
 from core.language.locale import language_sha256
@@ -41,12 +40,14 @@ from core.paths import sha256_file
 from core.stimuli.study import jobs
 from core.stimuli.study.design import Study
 from core.stimuli.study.items import BUILD_DIR, LIBRARIES, ModelIdentity, code_version, version, write_atomic
-from core.stimuli.study.lists import cells, make_lists
+from core.stimuli.study.lists import language_groups, make_lists
 
 
-def item_entry(study: Study, task: str, condition: str, duration: float) -> ItemEntry:
-    """One item (a task in one condition) with its paths relative to the build folder."""
-    name = item_name(task, condition)
+def item_entry(study: Study, task: str, condition: str, duration: float, language: str | None = None) -> ItemEntry:
+    """One item (a task in one condition, in ``language``: the study's first by default) with its
+    paths relative to the build folder; its videos are the task's, whatever the language."""
+    language = language or study.language
+    name = study.item(task, condition, language)
     views = {}
     for view in study.views:
         video = f"{task}/{VIEW_FILES[view]}"
@@ -63,7 +64,7 @@ def item_entry(study: Study, task: str, condition: str, duration: float) -> Item
     transcript = f"{name}/{TRANSCRIPT}" if condition != BARE else None
     return ItemEntry(
         item=name, task=task, condition=condition, views=views, transcript=transcript, duration=duration,
-        language=study.language, language_files=language_sha256(study.language),
+        language=language, language_files=language_sha256(language),
     )  # fmt: skip
 
 
@@ -85,7 +86,7 @@ def assemble(
     study: Study,
     model: ModelIdentity,
     sim_info: dict[str, dict[str, Any]],
-    narrate_info: dict[tuple[str, str], dict[str, Any]],
+    narrate_info: dict[tuple[str, str, str], dict[str, Any]],
     ends: dict[str, float],
     renderer: Any = None,
     matching: MatchTable | None = None,
@@ -98,15 +99,23 @@ def assemble(
 
     task_ids = [t.id for t in study.tasks]
     durations = {t: len(jobs.frame_times(ends[t], study.fps)) / study.fps for t in task_ids}
-    items = [item_entry(study, t, c, durations[t]) for t in task_ids for c in study.conditions]
+    items = [
+        item_entry(study, t, c, durations[t], lang)
+        for t in task_ids
+        for lang in study.languages
+        for c in study.conditions
+    ]
     for entry in items:
         write_atomic(out / entry.item / ITEM_FILE, dumps(ItemFile.of(entry), indent=1))
-    rows = make_lists(task_ids, study.frames, study.views, study.design, study.seed)
+    rows = make_lists(task_ids, study.frames, study.views, study.design, study.seed, study.languages)
     write_atomic(out / LISTS, lists_csv(rows).encode())
     groups: dict[str, list[int]] = {}
+    by_language: dict[str, list[int]] = {}
     for row in rows:
         if row.list_id not in groups.setdefault(row.group, []):
             groups[row.group].append(row.list_id)
+            by_language.setdefault(row.language, []).append(row.list_id)
+    language_files = {rel: sha for lang in study.languages for rel, sha in language_sha256(lang).items()}
     write_atomic(out / PREVIEW, index_html(study, items, rows, matching).encode())
     manifest = SetManifest(
         study=StudyInfo(
@@ -126,7 +135,8 @@ def assemble(
             authors=list(study.authors),
             license=study.license,
             language=study.language,
-            language_files=language_sha256(study.language),
+            language_files=language_files,
+            languages=list(study.languages),
         ),
         renderer=renderer.name if renderer else None,
         renderer_version=renderer.version if renderer else None,
@@ -145,7 +155,12 @@ def assemble(
                 source=t.source,
                 duration=durations[t.id],
                 **sim_info[t.id],
-                narration={f: NarrationInfo(**narrate_info[(t.id, f)]) for f in study.frames},
+                # by frame; in a set of several languages by <language>/<frame>, as the items' names say
+                narration={
+                    (f"{lang}/{f}" if len(study.languages) > 1 else f): NarrationInfo(**narrate_info[(t.id, f, lang)])
+                    for lang in study.languages
+                    for f in study.frames
+                },
                 ist=t.ist,
             )
             for t in study.tasks
@@ -154,7 +169,11 @@ def assemble(
         lists=ListsInfo(
             count=len({i for ids in groups.values() for i in ids}),
             groups=groups,
-            cells={g: [list(c) for c in cs] for g, cs in cells(study.frames, study.views, study.design).items()},
+            cells={
+                g: [list(c) for c in cs]
+                for g, (_, cs) in language_groups(study.frames, study.views, study.design, study.languages).items()
+            },
+            languages=by_language,
         ),
         matching=matching,
         files=_files(out),

@@ -2,8 +2,8 @@
 
 A :class:`StudyBuild` walks the item graph (:mod:`core.stimuli.study.items`) through the graph's
 driver (:class:`core.stimuli.study.graph.BuildGraph`, the one ``mentalist export`` runs too):
-each task is simulated once, then narrated in every frame and rendered in every view; nodes
-already built are skipped. The
+each task is simulated once, then narrated in every frame of every language of the study and
+rendered in every view (the videos are the same in every language); nodes already built are skipped. The
 jobs (:mod:`core.stimuli.study.jobs`) run in a local process pool or on a Ray cluster
 (:mod:`core.stimuli.study.ray_pool`) and hand back bytes; only this process writes the build
 folder. Then every robot line is audited, and the items' descriptions, ``lists.csv``,
@@ -20,12 +20,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 from core.formats import FormatError
 from core.formats.behaviour import Behaviour, read_behaviour_file
-from core.formats.stimulus_set import TRANSCRIPT, MatchTable, item_name
+from core.formats.stimulus_set import TRANSCRIPT, MatchTable
 from core.formats.transcript import read_transcript
 from core.stimuli.study import SEGMENT_FRAMES, jobs
 from core.stimuli.study.design import Study, check_llm
@@ -166,14 +166,20 @@ def task_nodes(
         cut = {"segment": segment_frames} if what != "trajectory" else {}
         key = node_key("render", behaviour=behaviour_sha, **{**args, "size": list(study.size)}, **cut)
         nodes.append(Node(f"render {task_id}/{what}", "render", task_id, key, {name: f"{task_id}/{name}"}, args))
-    # Another language than English is in the key and the job's arguments (English keys stay as they were).
-    lang = {"language": study.language} if study.language != "en" else {}
-    for frame in study.frames:
-        key = node_key("narrate", behaviour=behaviour_sha, frame=frame, model=model.to_dict(), **lang)
-        # Its subtitles are written once every frame of the task is narrated (equal exposure: matching.match_set).
-        outputs = {TRANSCRIPT: f"{item_name(task_id, frame)}/{TRANSCRIPT}"}
-        args = {"frame": frame, "llm": study.llm, "model_sha256": model.sha256, **lang}
-        nodes.append(Node(f"narrate {task_id}/{frame}", "narrate", task_id, key, outputs, args))
+    task = next(t for t in study.tasks if t.id == task_id)
+    for language in study.languages:
+        # Another language than English is in the key and the job's arguments, with the screen's text of
+        # the user's say steps in it (English keys stay as they were).
+        lang: dict[str, Any] = {}
+        if language != "en":
+            lang = {"language": language, "user_text": list(task.say_text.get(language, ()))}
+        for frame in study.frames:
+            key = node_key("narrate", behaviour=behaviour_sha, frame=frame, model=model.to_dict(), **lang)
+            # Its subtitles are written once every frame of the task is narrated (equal exposure: matching.match_set).
+            item = study.item(task_id, frame, language)
+            outputs = {TRANSCRIPT: f"{item}/{TRANSCRIPT}"}
+            args = {"frame": frame, "llm": study.llm, "model_sha256": model.sha256, **lang}
+            nodes.append(Node(f"narrate {item}", "narrate", task_id, key, outputs, args))
     return nodes
 
 
@@ -185,8 +191,10 @@ def burn_in_nodes(
     transcript: Path,
     renderer: str = "tiny",
     segment_frames: int = SEGMENT_FRAMES,
+    language: str = "en",
 ) -> list[Node]:
-    """The study's ``burn_in`` videos of one explained item: each view with the frame's subtitles drawn in.
+    """The study's ``burn_in`` videos of one explained item (in ``language``): each view with the frame's
+    subtitles drawn in.
 
     The captions are the cues its subtitle files hold: those of the frame's transcript, each line
     shown as long as in every frame of the item (core.stimuli.subtitles.item_cues), so the node's
@@ -195,11 +203,12 @@ def burn_in_nodes(
     from core.paths import sha256_file
     from core.stimuli.subtitles import item_cues
 
-    out = transcript.parents[2]  # <out>/<task>/<frame>/transcript.jsonl
-    paths = {f: out / item_name(task_id, f) / TRANSCRIPT for f in study.frames}
+    item = study.item(task_id, frame, language)
+    out = transcript.parents[len(PurePosixPath(item).parts)]  # <out>/<item>/transcript.jsonl
+    paths = {f: out / study.item(task_id, f, language) / TRANSCRIPT for f in study.frames}
     paths[frame] = transcript
     frames = {f: read_transcript(p) for f, p in paths.items()}
-    cue_list = [list(c) for c in item_cues(frames, 0.0)[frame]]  # the videos start at the session's start
+    cue_list = [list(c) for c in item_cues(frames, 0.0, language)[frame]]  # the videos start at the session's start
     nodes = []
     for what in (v for v in ("front", "plan") if v in study.views):
         name = jobs.RENDER_FILES[what]
@@ -215,8 +224,8 @@ def burn_in_nodes(
             renderer=args.get("renderer"),
             segment=segment_frames,
         )
-        outputs = {name: f"{task_id}/{frame}/{name}"}
-        nodes.append(Node(f"render {task_id}/{frame}/{what}", "render", task_id, key, outputs, args))
+        outputs = {name: f"{item}/{name}"}
+        nodes.append(Node(f"render {item}/{what}", "render", task_id, key, outputs, args))
     return nodes
 
 
@@ -242,7 +251,8 @@ class StudyBuild:
     sims: dict[str, Node] = field(init=False)
     behaviours: dict[str, Behaviour] = field(default_factory=dict)
     behaviour_sha: dict[str, str] = field(default_factory=dict)
-    narrated: dict[str, dict[str, Path]] = field(default_factory=dict)  # task -> frame -> its transcript
+    # (task, language) -> frame -> its transcript
+    narrated: dict[tuple[str, str], dict[str, Path]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.sims = {t.id: sim_node(self.study, t, self.model) for t in self.study.tasks}
@@ -257,14 +267,17 @@ class StudyBuild:
             self._behaviour_ready(node.task)
         elif node.stage == "narrate" and self.study.burn_in:
             # The captions wait for every frame of the task: each line is shown as long in all of them.
-            done = self.narrated.setdefault(node.task, {})
+            language = node.args.get("language", "en")
+            done = self.narrated.setdefault((node.task, language), {})
             done[node.args["frame"]] = self.out / node.outputs[TRANSCRIPT]
             if len(done) < len(self.study.frames):
                 return
             sha = self.behaviour_sha[node.task]
             for frame in self.study.frames:
                 self._add(
-                    burn_in_nodes(self.study, node.task, frame, sha, done[frame], self.renderer, self.segment_frames),
+                    burn_in_nodes(
+                        self.study, node.task, frame, sha, done[frame], self.renderer, self.segment_frames, language
+                    ),
                     self.behaviours[node.task],
                 )
 
@@ -288,7 +301,7 @@ class StudyBuild:
 
 def _totals(study: Study) -> dict[str, int]:
     """The nodes of each stage a build of ``study`` goes through (for the progress bars)."""
-    n_tasks, n_explained = len(study.tasks), len(study.tasks) * len(study.frames)
+    n_tasks, n_explained = len(study.tasks), len(study.tasks) * len(study.frames) * len(study.languages)
     burned = n_explained * len(study.views) if study.burn_in else 0
     return {
         "simulate": n_tasks,
@@ -393,7 +406,10 @@ def _finish(
     task_ids = [t.id for t in study.tasks]
     sim_info = {t: stamp_info(out, run.sims[t]) for t in task_ids}
     narrate_info = {
-        (t, f): stamp_info(out, Node(f"narrate {t}/{f}", "narrate", t, "", {})) for t in task_ids for f in study.frames
+        (t, f, lang): stamp_info(out, Node(f"narrate {study.item(t, f, lang)}", "narrate", t, "", {}))
+        for t in task_ids
+        for lang in study.languages
+        for f in study.frames
     }
     ends = {t: run.behaviours[t].end for t in task_ids}
     front = choice if "front" in study.views else None

@@ -13,7 +13,7 @@ from typing import Any
 
 from core.errors import MentalistError
 from core.formats import FormatError
-from core.formats.stimulus_set import LISTS, TRANSCRIPT, item_name, read_lists, read_manifest
+from core.formats.stimulus_set import LISTS, TRANSCRIPT, read_lists, read_manifest
 from core.formats.transcript import read_transcript
 from core.paths import sha256_file
 from core.stimuli.audit import audit_lines
@@ -55,11 +55,12 @@ def audit_items(out: Path, study: Any, tick: Callable[[], None] | None = None) -
     """Audit every framed item of a build of ``study`` in ``out``; the failures, one per line."""
     failures = []
     for task in study.tasks:
-        for frame in study.frames:
-            name = item_name(task.id, frame)
-            failures += audit_transcript(out / name / TRANSCRIPT, name, frame)
-            if tick is not None:
-                tick()
+        for language in study.languages:
+            for frame in study.frames:
+                name = study.item(task.id, frame, language)
+                failures += audit_transcript(out / name / TRANSCRIPT, name, frame)
+                if tick is not None:
+                    tick()
     return failures
 
 
@@ -91,7 +92,7 @@ def check(out: str | Path) -> dict[str, Any]:
         problems += audit_transcript(out / item.transcript, item.item, item.condition)
     known = {item.item for item in manifest.items}
     try:
-        for n, row in enumerate(read_lists(out / LISTS), 2):
+        for n, row in enumerate(read_lists(out / LISTS, language=manifest.study.language), 2):
             if row.item not in known:
                 problems.append(f"{LISTS} line {n}: item {row.item!r} is not in the manifest")
             elif row.view not in manifest.item(row.item).views:

@@ -11,6 +11,7 @@ llm = "rules"            # the narrator and decider of every task: any --llm val
 design = "between"       # frame between participants (the default), or "within"
 burn_in = false          # also write each explained item's videos with its subtitles drawn in
 language = "en"          # the participant's language (en, it): pages, measures, robot lines, audit lexicons
+# languages = ["en", "it"]   # or several: a between-participants factor, the lists made once per language
 matching = "strict"      # the frames matched (facts, length): "strict" fails the build where not, "report" says
 description = "What the study asks."     # these three travel into the data export's metadata
 authors = ["A. Researcher", "B. Researcher"]
@@ -31,8 +32,13 @@ ist_mechanistic = "The robot was programmed to drive to a shelf's coordinates." 
 [[task]]
 id = "fridge"
 world = "small_house"
-steps = [{say = "Go to the fridge."}, {until = "arrived", timeout = 120}]
+steps = [{say = "Go to the fridge.", it = "Vai al frigorifero."}, {until = "arrived", timeout = 120}]
 ```
+
+A ``say`` step's words are English: the command layer reads them. What the subtitles show of
+them in another language of the study is the step's text in that language (``it = "..."`` beside
+``say``); a task that plays a scenario gives them as ``say_text = { it = ["...", ...] }``, one per
+say step of the scenario in order. A study in another language refuses a say step without its text.
 
 Every error names the file, the task, the field and the fix (:class:`StudyError`). The format is
 :class:`StudyFile` with its :class:`TaskEntry` and :class:`CompletionTable` (pydantic models).
@@ -69,9 +75,11 @@ MATCHING = ("strict", "report")  # the study's matching: fail the build where fr
 TOP_KEYS = {
     "name", "description", "seed", "frames", "views", "fps", "size", "llm", "design", "burn_in", "completion", "task",
     "matching",
-    "authors", "license", "language",
+    "authors", "license", "language", "languages",
 }  # fmt: skip
-TASK_KEYS = {"id", "scenario", "world", "steps", "seed", "description", "ist_mentalistic", "ist_mechanistic"}
+TASK_KEYS = {
+    "id", "scenario", "world", "steps", "seed", "description", "ist_mentalistic", "ist_mechanistic", "say_text",
+}  # fmt: skip
 COMPLETION_KEYS = ("url", "code", "screened_out_url", "screened_out_code")
 _ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 # Folder names the layout uses itself: a task may not take them.
@@ -91,6 +99,8 @@ class StudyTask:
     seed: int
     source: str  # the shipped scenario's name, a scenario file's path, or "inline"
     ist: ISTSentences | None = None  # the task's own InStance-Test sentences (not part of its behaviour)
+    # The screen's text of each say step, in order, per language other than English (not part of its behaviour).
+    say_text: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     def spec(self) -> dict[str, Any]:
         """What the behaviour depends on, as plain data (hashed into the task's item keys)."""
@@ -120,11 +130,27 @@ class Study:
     license: str | None = None  # the data's licence: a name or a URL
     matching: str = "strict"  # the frames' match (core/stimuli/matching.py): "strict" fails the build, "report" says
     language: str = "en"  # the participant's language: pages, instruments, the robot's words, the audit's lexicons
+    # Every language of the study (the first is ``language``): a between-participants factor, lists per language.
+    languages: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.languages:
+            object.__setattr__(self, "languages", (self.language,))
 
     @property
     def conditions(self) -> tuple[str, ...]:
         """Every condition an item can be in: ``bare`` and each frame."""
         return (BARE, *self.frames)
+
+    def folder_language(self, language: str) -> str | None:
+        """The language as its items' names hold it: None in a set of one language (``<task>/<condition>``)."""
+        return language if len(self.languages) > 1 else None
+
+    def item(self, task: str, condition: str, language: str) -> str:
+        """The name (and folder) of ``task``'s item in ``condition`` and ``language``."""
+        from core.formats.stimulus_set import item_name
+
+        return item_name(task, condition, self.folder_language(language))
 
 
 def _fail(source: str, place: str, message: str) -> None:
@@ -210,6 +236,18 @@ def _text(value: Any) -> str:
     return value.strip()
 
 
+def _language_code(language: Any) -> str:
+    """A study language: a code with all its data files and its subtitles' speaker labels; ValueError if not."""
+    from core.language.locale import LanguageError, check_language
+    from core.stimuli.subtitles import SubtitleLabelsError, speaker_labels
+
+    try:
+        speaker_labels(check_language(language))
+    except (LanguageError, SubtitleLabelsError) as exc:
+        raise ValueError(str(exc)) from None
+    return language
+
+
 def _authors(value: Any) -> tuple[str, ...]:
     if not isinstance(value, list) or not all(isinstance(a, str) and a.strip() for a in value):
         raise ValueError(f'expected a list of names, got {value!r}; e.g. authors = ["A. Researcher"]')
@@ -257,6 +295,9 @@ class TaskEntry(TomlModel):
     description: Any = None
     ist_mentalistic: Any = Field(None, description="this task's mentalistic IST sentence (both or neither)")
     ist_mechanistic: Any = Field(None, description="this task's mechanistic IST sentence (both or neither)")
+    say_text: dict[str, list[str]] | None = Field(
+        None, description="with scenario: the screen's text of each say step per language, e.g. { it = [...] }"
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -291,6 +332,8 @@ class TaskEntry(TomlModel):
             raise At((), 'give either scenario = "NAME" or world = "..." with steps = [...], not both or neither')
         if self.scenario is not None and "world" in self.model_fields_set:
             raise At(("world",), "the scenario names its world; remove world (or use inline steps)")
+        if self.say_text is not None and self.steps is not None:
+            raise At(("say_text",), 'inline steps give their text beside each say: { say = "...", it = "..." }')
         return self
 
     def ist(self) -> ISTSentences | None:
@@ -322,6 +365,9 @@ class StudyFile(TomlModel):
     matching: str = Field("strict", description='"strict": the build fails where the frames are not matched; "report"')
     completion: CompletionTable | None = None
     language: str = Field("en", description="the participant's language, a code with its data files (en, it)")
+    languages: Annotated[tuple[str, ...], _names("languages", _language_code, '["en", "it"]')] | None = Field(
+        None, description='several languages, a between-participants factor (lists per language): ["en", "it"]'
+    )
     task: list[Any] = Field(description="[[task]], at least one")
 
     @model_validator(mode="before")
@@ -336,6 +382,8 @@ class StudyFile(TomlModel):
                     ("task",),
                     'a study needs at least one [[task]] with an id and a scenario or steps; e.g. id = "t1"',
                 )
+            if "language" in data and "languages" in data:
+                raise At(("languages",), 'give language = "it" (one) or languages = ["en", "it"] (several), not both')
         return data
 
     @field_validator("name", mode="before")
@@ -367,17 +415,18 @@ class StudyFile(TomlModel):
     @field_validator("language", mode="before")
     @classmethod
     def _language(cls, language: Any) -> str:
-        from core.language.locale import LanguageError, check_language
+        return _language_code(language)
 
-        try:
-            return check_language(language)
-        except LanguageError as exc:
-            raise ValueError(str(exc)) from None
+    @property
+    def all_languages(self) -> tuple[str, ...]:
+        """The study's languages: ``languages``, or the one ``language``."""
+        return self.languages or (self.language,)
 
     @model_validator(mode="after")
     def _rules_in_other_languages(self) -> StudyFile:
-        if self.language != "en" and self.llm != "rules":
-            raise At(("llm",), f'a study in {self.language!r} is narrated by its phrasings: set llm = "rules"')
+        other = next((lang for lang in self.all_languages if lang != "en"), None)
+        if other is not None and self.llm != "rules":
+            raise At(("llm",), f'a study in {other!r} is narrated by its phrasings: set llm = "rules"')
         return self
 
     @field_validator("burn_in", mode="before")
@@ -388,7 +437,75 @@ class StudyFile(TomlModel):
         return value
 
 
-def _task(raw: Any, i: int, base: Path, source: str, seed: int, seen: set[str]) -> StudyTask:
+def _text_of(value: Any, where: str, source: str) -> str:
+    if not isinstance(value, str) or not value.strip():
+        _fail(source, where, f"expected the say step's words on the screen as text, got {value!r}")
+    return " ".join(value.split())
+
+
+def _split_texts(steps: list[Any], here: str, source: str) -> tuple[list[Any], dict[str, list[str | None]]]:
+    """Inline steps without their say texts in other languages, and those texts per language (one per
+    say step in order, None where a step has none); a key that is no language with its files is refused."""
+    plain: list[Any] = []
+    texts: dict[str, list[str | None]] = {}
+    n_say = 0
+    for n, step in enumerate(steps, 1):
+        if not (isinstance(step, dict) and "say" in step):
+            plain.append(step)
+            continue
+        own = {}
+        for key in sorted(set(step) - {*STEP_KINDS, "timeout"}):
+            try:
+                _language_code(key)
+            except ValueError as exc:
+                _fail(source, f"{here}: step {n}: {key}", f"not a step key nor a study language ({exc})")
+            own[key] = _text_of(step[key], f"{here}: step {n}: {key}", source)
+        for lang in set(texts) | set(own):
+            texts.setdefault(lang, [None] * n_say).append(own.get(lang))
+        n_say += 1
+        plain.append({k: v for k, v in step.items() if k not in own})
+    return plain, texts
+
+
+def _scenario_texts(t: TaskEntry, scenario: Scenario, here: str, source: str) -> dict[str, list[str | None]]:
+    """A scenario task's ``say_text``: one text per say step of the scenario, per language."""
+    n_say = sum(1 for step in scenario.steps if step.kind == "say")
+    texts: dict[str, list[str | None]] = {}
+    for lang, given in (t.say_text or {}).items():
+        try:
+            _language_code(lang)
+        except ValueError as exc:
+            _fail(source, f"{here}: say_text.{lang}", str(exc))
+        if len(given) != n_say:
+            _fail(source, f"{here}: say_text.{lang}", f"{len(given)} text(s) for the scenario's {n_say} say step(s)")
+        texts[lang] = [_text_of(x, f"{here}: say_text.{lang}", source) for x in given]
+    return texts
+
+
+def _say_text(
+    scenario: Scenario,
+    texts: dict[str, list[str | None]],
+    languages: tuple[str, ...],
+    here: str,
+    source: str,
+    inline: bool,
+) -> dict[str, tuple[str, ...]]:
+    """Each study language's (but English's) text of every say step; one line naming the step where one has none."""
+    out: dict[str, tuple[str, ...]] = {}
+    for lang in (x for x in languages if x != "en"):
+        given = texts.get(lang, [])
+        says = [(n, step) for n, step in enumerate(scenario.steps, 1) if step.kind == "say"]
+        for k, (n, step) in enumerate(says):
+            if k >= len(given) or given[k] is None:
+                fix = f'add {lang} = "..." beside say' if inline else f"give the task say_text = {{ {lang} = [...] }}"
+                _fail(source, f"{here}: step {n} (say {step.value!r})", f"no {lang!r} text for the screen; {fix}")
+        out[lang] = tuple(str(x) for x in given[: len(says)])
+    return out
+
+
+def _task(
+    raw: Any, i: int, base: Path, source: str, seed: int, seen: set[str], languages: tuple[str, ...] = ("en",)
+) -> StudyTask:
     where = f"task[{i}]"
     if not isinstance(raw, dict):
         _fail(source, where, "each task must be a table ([[task]] with an id)")
@@ -412,12 +529,15 @@ def _task(raw: Any, i: int, base: Path, source: str, seed: int, seen: set[str]) 
             scenario = load_scenario(path if path.suffix == ".toml" and path.exists() else t.scenario)
         except ScenarioError as exc:
             _fail(source, f"{here}: scenario", f"{exc}")
-        return StudyTask(tid, scenario, task_seed, t.scenario, t.ist())
+        texts = _say_text(scenario, _scenario_texts(t, scenario, here, source), languages, here, source, False)
+        return StudyTask(tid, scenario, task_seed, t.scenario, t.ist(), texts)
+    steps, given = _split_texts(list(t.steps or []), here, source)
     try:
-        scenario = parse_scenario({"name": tid, "world": t.world, "steps": t.steps}, f"{source}: {here}")
+        scenario = parse_scenario({"name": tid, "world": t.world, "steps": steps}, f"{source}: {here}")
     except ScenarioError as exc:
         raise StudyError(str(exc)) from None
-    return StudyTask(tid, scenario, task_seed, "inline", t.ist())
+    texts = _say_text(scenario, given, languages, here, source, True)
+    return StudyTask(tid, scenario, task_seed, "inline", t.ist(), texts)
 
 
 def parse_study(data: dict[str, Any], path: Path, sha256: str = "") -> Study:
@@ -429,12 +549,13 @@ def parse_study(data: dict[str, Any], path: Path, sha256: str = "") -> Study:
         raise describe(source, exc, error=StudyError) from None
     name = path.stem if f.name is None else f.name.strip()
     seen: set[str] = set()
-    tasks = tuple(_task(raw, i, path.parent, source, f.seed, seen) for i, raw in enumerate(f.task))
+    languages = f.all_languages
+    tasks = tuple(_task(raw, i, path.parent, source, f.seed, seen, languages) for i, raw in enumerate(f.task))
     completion = Completion(**(f.completion.model_dump(exclude_unset=True) if f.completion else {}))
     return Study(
         name, path, sha256, f.seed, f.frames, f.views, f.fps, f.size, f.llm, f.design, tasks, f.burn_in, completion,
         f.description, f.authors, f.license, f.matching,
-        language=f.language,
+        language=languages[0], languages=languages,
     )  # fmt: skip
 
 

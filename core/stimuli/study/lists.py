@@ -14,6 +14,11 @@ equally often, and each cell is at each position equally often: no condition or 
 to a place in the order. (Fewer lists cannot give the last balance when ``C`` is even, as it
 is for every between design: with ``lcm(C, R)`` lists the shift moves with the row.) The
 square's symbols are assigned to the tasks by a random permutation seeded with the study seed.
+
+A study of several languages (a between-participants factor) gets the whole design once per
+language, in the order of its ``languages``: the same lists, numbered on, whose rows name the
+language's items (``<task>/<language>/<condition>``) and the language; their groups are
+``<language>/<group>``.
 """
 
 from __future__ import annotations
@@ -70,16 +75,35 @@ def cells(frames: Sequence[str], views: Sequence[str], design: str) -> dict[str,
     return {g: [(conds[k % n], views[(k // n + k % n) % v]) for k in range(n * v)] for g, conds in groups.items()}
 
 
+def language_groups(
+    frames: Sequence[str], views: Sequence[str], design: str, languages: Sequence[str] = ("en",)
+) -> dict[str, tuple[str, list[tuple[str, str]]]]:
+    """Every group of lists with its language and cells: :func:`cells` once per language
+    (a group ``<language>/<group>`` where there are several)."""
+    groups = cells(frames, views, design)
+    if len(languages) == 1:
+        return {g: (languages[0], c) for g, c in groups.items()}
+    return {f"{lang}/{g}": (lang, c) for lang in languages for g, c in groups.items()}
+
+
 def make_lists(
-    tasks: Sequence[str], frames: Sequence[str], views: Sequence[str], design: str, seed: int
+    tasks: Sequence[str],
+    frames: Sequence[str],
+    views: Sequence[str],
+    design: str,
+    seed: int,
+    languages: Sequence[str] = ("en",),
 ) -> list[ListRow]:
-    """Every list's rows (see the module doc), lists numbered from 1 across the groups."""
+    """Every list's rows (see the module doc), lists numbered from 1 across the groups (and languages)."""
     if not tasks:
         raise ValueError("no tasks to put in lists")
+    if not languages:
+        raise ValueError("no languages to make lists in")
     order = seeded_williams(len(tasks), seed)
     rows: list[ListRow] = []
     list_id = 0
-    for group, group_cells in cells(frames, views, design).items():
+    several = len(languages) > 1
+    for group, (language, group_cells) in language_groups(frames, views, design, languages).items():
         n_cells = len(group_cells)
         n_rows = len(order)
         for j in range(n_rows * n_cells):
@@ -95,11 +119,14 @@ def make_lists(
                         task=task,
                         condition=condition,
                         view=view,
-                        item=item_name(task, condition),
+                        item=item_name(task, condition, language if several else None),
+                        language=language,
                         group=group,
                     )
                 )
     return rows
 
 
-__all__ = ["COLUMNS", "ListRow", "cells", "lists_csv", "make_lists", "seeded_williams", "williams"]
+__all__ = [
+    "COLUMNS", "ListRow", "cells", "language_groups", "lists_csv", "make_lists", "seeded_williams", "williams",
+]  # fmt: skip

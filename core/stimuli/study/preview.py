@@ -25,17 +25,22 @@ td, th { border: 1px solid #ccc; padding: 2px 6px; font-size: 12px; }
 """
 
 
+def _condition(item: ItemEntry) -> str:
+    """The item's condition, with its language in a set of several (its name is then <task>/<language>/<condition>)."""
+    return f"{item.condition} ({item.language})" if item.item.count("/") == 2 else item.condition
+
+
 def _video(item: ItemEntry, view: str) -> str:
     entry = item.views[view]
     track = ""
     if entry.subtitles_vtt is not None:
-        label, src = escape(item.condition), escape(entry.subtitles_vtt)
+        label, src = escape(_condition(item)), escape(entry.subtitles_vtt)
         lang = escape(item.language)  # the words' language; the page around them is the researcher's (en)
         track = f'\n    <track kind="subtitles" srclang="{lang}" label="{label}" src="{src}" default>'
     return (
         f'<figure><video controls muted preload="metadata" data-item="{escape(item.item)}" '
         f'data-view="{escape(view)}" src="{escape(entry.video)}">{track}\n  </video>'
-        f"<figcaption>{escape(item.condition)} · {escape(view)} view · {item.duration:.1f} s</figcaption>"
+        f"<figcaption>{escape(_condition(item))} · {escape(view)} view · {item.duration:.1f} s</figcaption>"
         "</figure>"
     )
 

@@ -101,6 +101,6 @@ def test_fewer_tasks_than_cells_still_mix_bare_and_explained() -> None:
 def test_csv_has_the_columns_and_one_line_per_row() -> None:
     rows = make_lists(["a", "b", "c"], ["mechanistic"], ("plan",), "within", 5)
     text = lists_csv(rows).splitlines()
-    assert text[0] == ",".join(COLUMNS) == "list_id,position,task,condition,view,item"
+    assert text[0] == ",".join(COLUMNS) == "list_id,position,task,condition,view,item,language"
     assert len(text) == len(rows) + 1
     assert text[1].split(",")[:2] == ["1", "1"]
