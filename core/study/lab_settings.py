@@ -1,7 +1,9 @@
 """The lab study's settings as data (``studies/lab.toml``): what the participant's screen shows.
 
 :class:`LabSettingsFile` is the file's format (a ``[lab]`` table); :func:`load_lab_settings` checks a
-file against it and gives the :class:`LabSettings` the lab app reads.
+file against it and gives the :class:`LabSettings` the lab app reads. The participant's texts are
+the language's catalogue (``web/locales/<code>.toml``'s ``[lab]``); a settings file may replace
+the welcome, the questionnaire's introduction and the last screen's text with its own words.
 """
 
 from __future__ import annotations
@@ -27,9 +29,9 @@ class LabSettings:
     show_bdi: bool
     show_camera: bool
     show_lidar: bool
-    welcome: str
-    questionnaire_intro: str
-    done: str
+    welcome: str | None  # None: the language's catalogue's
+    questionnaire_intro: str | None
+    done: str | None
 
 
 class LabTable(TomlModel):
@@ -39,9 +41,13 @@ class LabTable(TomlModel):
     show_bdi: bool = Field(description="whether the BDI tables are shown (they may cue the frame)")
     show_camera: bool = Field(description="whether the robot's front camera is shown beside the plan view")
     show_lidar: bool = Field(description="whether lidar returns are drawn on the plan view")
-    welcome: str = Field(description="the first line in the chat; {place} and {places} are filled in")
-    questionnaire_intro: str = Field(description="what the participant sees before the questions")
-    done: str = Field(description="the last screen's text")
+    welcome: str | None = Field(
+        None, description="the first line in the chat ({place} and {places} are filled in); default: the catalogue's"
+    )
+    questionnaire_intro: str | None = Field(
+        None, description="what the participant sees before the questions; default: the catalogue's"
+    )
+    done: str | None = Field(None, description="the last screen's text; default: the catalogue's")
 
     @field_validator("minutes")
     @classmethod

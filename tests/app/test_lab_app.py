@@ -21,6 +21,7 @@ from tui.lab.questionnaire import QuestionnaireScreen
 from tui.lab.run import build_lab
 from tui.lab.widgets.differential import Differential
 from tui.widgets.frame_switcher import FrameSwitcher
+from web.catalogue import lab_texts
 
 SIZE = (140, 44)
 # Every name and alias of every frame, and the markers the main app puts on a robot turn.
@@ -237,5 +238,67 @@ def test_participant_screen_snapshot(snap_compare, tmp_path):
 
     try:
         assert snap_compare(app, terminal_size=SIZE, run_before=prepare)
+    finally:
+        launch.close()
+
+
+def _english_parts() -> list[str]:
+    """The fixed parts of the lab's English texts that its Italian texts do not share (phrases: a
+    single word, "Camera", may be an Italian place's too), and the English buttons."""
+    italian = " ".join(lab_texts("it").values())
+    parts = {p.strip(" .,:;…'") for v in lab_texts("en").values() for p in re.split(r"\{\w+\}", v)}
+    return [*sorted(p for p in parts if " " in p and p not in italian), "Continue", "Close"]
+
+
+async def test_the_lab_speaks_the_study_language(tmp_path):
+    """``--language it``: the chat's screen, the palette and every questionnaire page in Italian, no English text."""
+    from core.study.instruments import instruments_path, load_instruments
+
+    it = lab_texts("it")
+    ins_en, ins_it = load_instruments(), load_instruments(instruments_path(None, "it"))
+    english = [*_english_parts(), ins_en.ist["prompt"], ins_en.godspeed_prompt, ins_en.why_prompt]
+
+    def italian_only(text: str) -> None:
+        flat = " ".join(text.split())
+        found = [e for e in english if " ".join(e.split()) in flat]
+        assert not found, found
+
+    launch = _launch(tmp_path, "P10", language="it")
+    app = launch.app
+    try:
+        async with app.run_test(size=SIZE) as pilot:
+            await pilot.pause(0.5)
+            text = screen_text(app)
+            for shown in (it["stop_key"], it["finish_key"], it["palette_key"], it["camera"], "tempo rimasto"):
+                assert shown in text, shown
+            assert "Qui puoi parlare con il robot" in text and app.title == it["title"]
+            italian_only(text)
+            await pilot.press("ctrl+p", *"zzz")  # nothing matches: the lab's commands, not Textual's English
+            await pilot.pause(0.8)
+            text = screen_text(app)
+            assert it["command_finish"] in text and it["command_stop"] in text and "No matches" not in text
+            await pilot.press("escape", "ctrl+q")
+            await _wait_for(pilot, lambda: isinstance(app.screen, QuestionnaireScreen))
+            await pilot.pause(0.3)
+            text = screen_text(app)
+            assert ins_it.ist["prompt"] in " ".join(text.split()) and it["continue"] in text
+            italian_only(text)
+            await pilot.press("tab", "enter")  # Continue without moving the slider: refused, in Italian
+            await pilot.pause(0.2)
+            assert it["move_slider"] in " ".join(screen_text(app).split())
+            await pilot.press("shift+tab", *["right"] * 5, "tab", "enter")
+            await pilot.pause(0.3)
+            text = screen_text(app)
+            assert ins_it.godspeed_prompt in " ".join(text.split()) and "Tab: riga successiva" in text
+            italian_only(text)
+            await answer_rows(pilot, app, "3")
+            await pilot.pause(0.3)
+            italian_only(screen_text(app))
+            await pilot.press(*"Era gentile", "tab", "enter")
+            await pilot.pause(0.3)
+            assert app.screen.finished
+            text = " ".join(screen_text(app).split())
+            assert it["done"] in text and it["close"] in text
+            italian_only(text)
     finally:
         launch.close()

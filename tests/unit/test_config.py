@@ -67,7 +67,7 @@ def test_the_format_errors_are_mentalist_errors() -> None:
 
 def test_the_shipped_lab_settings_load() -> None:
     lab = load_lab_settings()
-    assert lab.minutes > 0 and isinstance(lab.show_bdi, bool) and "{place}" in lab.welcome
+    assert lab.minutes > 0 and isinstance(lab.show_bdi, bool) and lab.welcome is None  # the catalogue's
     assert DEFAULT_FILE.is_file()
 
 
@@ -77,7 +77,7 @@ def test_the_shipped_lab_settings_load() -> None:
         ("minutes = 10", "minutes = 0", "lab.minutes: must be > 0, got 0.0; see studies/lab.toml"),
         ("minutes = 10", 'minutes = "ten"', "lab.minutes: expected int or float, got str 'ten'"),
         ("show_bdi = false", "show_bdi = 1", "lab.show_bdi: expected true or false, got int 1"),
-        ('done = "', 'finished = "', "lab.done: missing required field; add `done = ...` here"),
+        ("show_camera = true", "", "lab.show_camera: missing required field; add `show_camera = ...` here"),
         ("[lab]", "[labs]", "lab: no [lab] table; add one; see studies/lab.toml"),
         ("minutes = 10", "minutes = [", "not valid TOML"),
     ],

@@ -6,17 +6,22 @@ turns carry no frame tag and no source marker; notices (model warming, fallbacks
 trouble) go to the recording, not to the screen; the status line shows only the place and the
 time left; the BDI tables and the camera follow the study's settings. When the time is up, or
 on ctrl+q, the session stops (its recording closes) and :class:`QuestionnaireScreen` opens.
+
+Every word of the lab's own on the screen (the title, the keys and the palette's commands, the
+status line, the chat's names, the questionnaire's buttons, hints and errors) is ``texts``: the
+``[lab]`` table of the study language's catalogue (``web/locales/<code>.toml``, :func:`web.catalogue.lab_texts`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from typing import ClassVar
 
 from textual.app import App
-from textual.binding import Binding
-from textual.command import Hit, Hits, Provider
+from textual.binding import Binding, BindingsMap
+from textual.command import CommandPalette, Hit, Hits, Provider
 from textual.containers import Horizontal, Vertical
 from textual.css.query import NoMatches
 from textual.widgets import Footer
@@ -33,20 +38,49 @@ from tui.widgets.camera_view import CameraView
 from tui.widgets.chat import ChatPane
 from tui.widgets.plan_view import PlanView
 
+# Each key's description in the footer: the catalogue's key for its action.
+KEY_TEXTS = {
+    "stop_robot": "stop_key",
+    "toggle_camera": "camera_key",
+    "finish": "finish_key",
+    "command_palette": "palette_key",
+}
+
+
+def translated_bindings(bindings: BindingsMap, texts: dict[str, str]) -> BindingsMap:
+    """``bindings`` with each description (and the palette's tooltip) in the language of ``texts``."""
+    out = BindingsMap()
+    for key, found in bindings.key_to_bindings.items():
+        out.key_to_bindings[key] = [
+            dataclasses.replace(
+                b,
+                description=texts[KEY_TEXTS[b.action]] if b.action in KEY_TEXTS and b.description else b.description,
+                tooltip=texts["palette_help"] if b.action == "command_palette" else b.tooltip,
+            )
+            for b in found
+        ]
+    return out
+
 
 class LabCommands(Provider):
-    """The palette in the lab: the camera and stopping the robot; no frames, worlds or recording."""
+    """The palette in the lab: the camera and stopping the robot; no frames, worlds or recording.
+
+    Every command is listed, the best matches first: the palette never says (in Textual's own
+    English) that nothing matched."""
 
     async def search(self, query: str) -> Hits:
         app = self.app
         assert isinstance(app, LabApp)
+        t = app.texts
         matcher = self.matcher(query)
-        entries = [("Stop the robot", app.action_stop_robot, "Ask the robot to stop")]
+        entries = [(t["command_stop"], app.action_stop_robot, t["command_stop_help"])]
         if app.settings.show_camera:
-            entries.append(("Show or hide the camera", app.action_toggle_camera, "The robot's front camera"))
-        entries.append(("I am finished", app.action_finish, "Go on to the questions"))
-        for label, callback, help_text in entries:
-            score = matcher.match(label)
+            entries.append((t["command_camera"], app.action_toggle_camera, t["command_camera_help"]))
+        entries.append((t["command_finish"], app.action_finish, t["command_finish_help"]))
+        scored = [(matcher.match(label), label, callback, help_text) for label, callback, help_text in entries]
+        if not any(score > 0 for score, *_ in scored):
+            scored = [(0.01, label, callback, help_text) for _, label, callback, help_text in scored]
+        for score, label, callback, help_text in scored:
             if score > 0:
                 yield Hit(score, matcher.highlight(label), callback, help=help_text)
 
@@ -74,23 +108,27 @@ class LabApp(MentalistApp, inherit_bindings=False):
         instruments: Instruments,
         settings: LabSettings,
         minutes: float,
+        texts: dict[str, str],
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         super().__init__(config, session, recording)
         self.lab, self.assignment, self.instruments, self.settings = lab, assignment, instruments, settings
+        self.texts = texts  # the [lab] texts of the study's language
+        self.title = texts["title"]
+        self._bindings = translated_bindings(self._bindings, texts)
         self.minutes = minutes
         self.clock = clock  # wall seconds; a frozen clock keeps the snapshot's "time left" still
         self.started = clock()
         self.in_questionnaire = False
 
     def compose(self):
-        yield LabStatusBar(id="status")
+        yield LabStatusBar(self.texts, id="status")
         with Horizontal(id="main"):
             with Vertical(id="left"):
                 yield PlanView(self.world, show_lidar=self.settings.show_lidar, id="plan")
                 yield CameraView(id="camera", classes="" if self.settings.show_camera else "hidden")
             with Vertical(id="right"):
-                yield LabChatPane(id="chat")
+                yield LabChatPane(self.texts, id="chat")
                 if self.settings.show_bdi:
                     yield BDITables(id="bdi")
         yield Footer()
@@ -99,6 +137,15 @@ class LabApp(MentalistApp, inherit_bindings=False):
         # Textual runs MentalistApp.on_mount after this one (handlers run for every class in the MRO).
         self._clock_timer = self.set_interval(1.0, self._guarded(self._tick_clock))
         self.call_after_refresh(self._guarded(self._tick_clock))
+        self.call_after_refresh(self._name_camera)
+
+    def _name_camera(self) -> None:
+        # after CameraView's own on_mount, which names it in English
+        self.query_one(CameraView).border_title = self.texts["camera"]
+
+    def action_command_palette(self) -> None:
+        if not CommandPalette.is_open(self):
+            self.push_screen(CommandPalette(id="--command-palette", placeholder=self.texts["search"]))
 
     def _attach(self, session) -> None:
         # As MentalistApp._attach, without the frame switcher, the backend's name and the notices.
@@ -108,7 +155,8 @@ class LabApp(MentalistApp, inherit_bindings=False):
         session.start()
         self.sub_title = ""
         places = ", ".join(w.name for w in self.world.waypoints[:6])
-        text = self.settings.welcome.format(place=self.world.waypoints[0].name, places=places)
+        welcome = self.settings.welcome or self.texts["welcome"]
+        text = welcome.format(place=self.world.waypoints[0].name, places=places)
         self.query_one(ChatPane).add_notice(text)
 
     def on_mentalist_app_session_update(self, message: MentalistApp.SessionUpdate) -> None:
@@ -170,7 +218,9 @@ class LabApp(MentalistApp, inherit_bindings=False):
             timer.stop()
         await self.session.stop()
         self.lab.open_questionnaire(self.assignment.participant_id, reason)
-        await self.push_screen(QuestionnaireScreen(self.lab, self.assignment, self.instruments, self.settings))
+        await self.push_screen(
+            QuestionnaireScreen(self.lab, self.assignment, self.instruments, self.settings, self.texts)
+        )
 
     async def action_quit(self) -> None:
         await self.action_finish()
@@ -185,10 +235,16 @@ class QuestionnaireApp(App):
     BINDINGS: ClassVar = [Binding("ctrl+q", "close", show=False, priority=True), Binding("ctrl+c", "close", show=False)]
 
     def __init__(
-        self, lab: LabStudy, assignment: LabAssignment, instruments: Instruments, settings: LabSettings
+        self,
+        lab: LabStudy,
+        assignment: LabAssignment,
+        instruments: Instruments,
+        settings: LabSettings,
+        texts: dict[str, str],
     ) -> None:
         super().__init__()
-        self.questionnaire = QuestionnaireScreen(lab, assignment, instruments, settings)
+        self.title = texts["title"]
+        self.questionnaire = QuestionnaireScreen(lab, assignment, instruments, settings, texts)
 
     def on_mount(self) -> None:
         self.push_screen(self.questionnaire)

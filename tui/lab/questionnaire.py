@@ -3,11 +3,14 @@
 Pages: the IST slider, the Godspeed rows (with the attention check among them), the free-text
 "why", then the debrief. Tab moves between questions, the arrow keys (or digits) answer, Enter
 on "Continue" stores the page in the study database before the next one opens; a participant
-who comes back (the same ``--participant``) starts at the first page not stored.
+who comes back (the same ``--participant``) starts at the first page not stored. The texts are
+the instruments' (of the study's language) and the lab catalogue's (``texts``: buttons, hints,
+what is refused); a refusal of the core is logged, and the participant told to ask the researcher.
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from typing import ClassVar
 
@@ -23,6 +26,8 @@ from core.study.lab import PAGES, LabAssignment, LabError, LabStudy
 from core.study.lab_settings import LabSettings
 from tui.lab.widgets.differential import Differential
 from tui.lab.widgets.ist_slider import IstSlider
+
+log = logging.getLogger(__name__)
 
 
 class QuestionnaireScreen(Screen):
@@ -41,10 +46,16 @@ class QuestionnaireScreen(Screen):
     BINDINGS: ClassVar = [Binding("escape", "nothing", show=False)]  # no way back to the chat
 
     def __init__(
-        self, lab: LabStudy, assignment: LabAssignment, instruments: Instruments, settings: LabSettings
+        self,
+        lab: LabStudy,
+        assignment: LabAssignment,
+        instruments: Instruments,
+        settings: LabSettings,
+        texts: dict[str, str],
     ) -> None:
         super().__init__()
         self.lab, self.assignment, self.ins, self.settings = lab, assignment, instruments, settings
+        self.texts = texts
         self.layout_ = lab.layout(assignment)
         self.answered = set(assignment.answered)
         self.page = self._next_page()
@@ -69,12 +80,14 @@ class QuestionnaireScreen(Screen):
         self.shown_at = time.monotonic()
         if self.page == "done":
             self._finish()
-            await body.mount(Static(Text(self.ins.pages["debrief"])), Static(Text(self.settings.done, style="bold")))
-            await body.mount(Button("Close", id="q-close", variant="primary"))
+            done = self.settings.done or self.texts["done"]
+            await body.mount(Static(Text(self.ins.pages["debrief"])), Static(Text(done, style="bold")))
+            await body.mount(Button(self.texts["close"], id="q-close", variant="primary"))
             self.query_one("#q-close").focus()
             return
         widgets = getattr(self, f"_page_{self.page}")()
-        await body.mount(*widgets, Static("", id="q-error"), Button("Continue", id="q-next", variant="primary"))
+        next_button = Button(self.texts["continue"], id="q-next", variant="primary")
+        await body.mount(*widgets, Static("", id="q-error"), next_button)
         self.call_after_refresh(self._focus_first)
 
     def _focus_first(self) -> None:
@@ -85,11 +98,11 @@ class QuestionnaireScreen(Screen):
     def _page_ist(self) -> list:
         lay, ist = self.layout_, self.ins.ist
         return [
-            Static(Text(self.settings.questionnaire_intro, style="dim")),
+            Static(Text(self.settings.questionnaire_intro or self.texts["questionnaire_intro"], style="dim")),
             Static(Text(ist["prompt"], style="bold")),
             Horizontal(Static(Text(lay["ist_left"])), Static(Text(lay["ist_right"])), classes="q-sentences"),
             IstSlider(ist["min"], ist["max"], ist["start"], id="q-slider"),
-            Static(Text("← left / right → (page up / page down: bigger steps)", style="dim")),
+            Static(Text(self.texts["slider_hint"], style="dim")),
         ]
 
     def _page_godspeed(self) -> list:
@@ -98,13 +111,13 @@ class QuestionnaireScreen(Screen):
                          id=f"q-row-{i}")
             for i, r in enumerate(self.layout_["rows"])
         ]  # fmt: skip
-        hint = Static(Text(f"Tab: next row. ← →, or 1-{self.ins.points}: choose a circle.", style="dim"))
+        hint = Static(Text(self.texts["rows_hint"].format(points=self.ins.points), style="dim"))
         return [Static(Text(self.ins.godspeed_prompt, style="bold")), hint, *rows]
 
     def _page_why(self) -> list:
         area = TextArea(id="q-why", soft_wrap=True, tab_behavior="focus")
         return [Static(Text(self.ins.why_prompt, style="bold")), area,
-                Static(Text("Tab, then Enter on Continue, when you are done.", style="dim"))]  # fmt: skip
+                Static(Text(self.texts["why_hint"], style="dim"))]  # fmt: skip
 
     def _error(self, text: str) -> None:
         self.query_one("#q-error", Static).update(Text(text))
@@ -119,19 +132,24 @@ class QuestionnaireScreen(Screen):
             if self.page == "ist":
                 slider = self.query_one(IstSlider)
                 if slider.first_move_ms is None:
-                    self._error("Please move the slider (left or right arrow) before you go on.")
+                    self._error(self.texts["move_slider"])
                     return
                 self.lab.save_slider(self.assignment, slider.value, slider.first_move_ms, rt)
             elif self.page == "godspeed":
                 marks = [row.mark for row in self.query(Differential)]
                 if any(m is None for m in marks):
-                    self._error("Please choose a circle on every row before you go on.")
+                    self._error(self.texts["every_row"])
                     return
                 self.lab.save_godspeed(self.assignment, [int(m) for m in marks if m is not None], rt)
             elif self.page == "why":
-                self.lab.save_why(self.assignment, self.query_one(TextArea).text, rt)
+                text = self.query_one(TextArea).text
+                if len(text) > self.ins.why_max_chars:
+                    self._error(self.texts["too_long"].format(max=self.ins.why_max_chars))
+                    return
+                self.lab.save_why(self.assignment, text, rt)
         except LabError as exc:
-            self._error(str(exc))
+            log.warning("lab questionnaire, page %s: %s", self.page, exc)  # the researcher's, not the screen's
+            self._error(self.texts["error"])
             return
         self.answered.add(self.page)
         self.page = self._next_page()

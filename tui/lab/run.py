@@ -25,6 +25,7 @@ class LabLaunch:
     session: Any = None  # the live session (None when the participant resumes the questionnaire)
     recording: Path | None = None
     resumed: bool = False
+    texts: dict[str, str] = field(default_factory=dict)  # the [lab] texts of the participant's language
     extra: dict[str, Any] = field(default_factory=dict)
 
     def close(self) -> None:
@@ -58,8 +59,10 @@ def build_lab(
     from core.world import WorldError, load_world
     from tui.app import AppConfig
     from tui.lab.app import LabApp, QuestionnaireApp
+    from web.catalogue import lab_texts
 
     ins = load_for_language(load_instruments(instruments), language)  # default.it.toml for --language it
+    texts = lab_texts(language)  # the lab's screens' words (web/locales/<code>.toml, [lab])
     lab_settings = load_lab_settings(settings)
     try:
         load_world(world)
@@ -84,7 +87,7 @@ def build_lab(
     if a.resumed:
         backend.close()
         lab.open_questionnaire(a.participant_id, "resumed")
-        return LabLaunch(QuestionnaireApp(lab, a, ins, lab_settings), db, resumed=True)
+        return LabLaunch(QuestionnaireApp(lab, a, ins, lab_settings, texts), db, resumed=True, texts=texts)
     out = lab_recording_path(recordings, a.pseudonym)
     meta = {
         "study_mode": "lab",
@@ -101,8 +104,8 @@ def build_lab(
     lab.set_recording(a.participant_id, str(out))
     app_config = AppConfig(world=world, frame=a.frame, llm=llm, seed=seed, recordings_dir=recordings, speed=speed,
                            show_lidar=lab_settings.show_lidar)  # fmt: skip
-    app = LabApp(app_config, session, out, lab, a, ins, lab_settings, minutes)
-    return LabLaunch(app, db, session, out)
+    app = LabApp(app_config, session, out, lab, a, ins, lab_settings, minutes, texts)
+    return LabLaunch(app, db, session, out, texts=texts)
 
 
 def run_lab(args: argparse.Namespace) -> int:
@@ -123,6 +126,6 @@ def run_lab(args: argparse.Namespace) -> int:
         launch.app.run()
     finally:
         launch.close()
-    # Printed on the participant's terminal: nothing about the frame.
-    print(f"participant {args.participant}: answers stored in the study database")
+    # Printed on the participant's terminal: nothing about the frame, in the participant's language.
+    print(launch.texts["stored"].format(participant=args.participant))
     return 0
