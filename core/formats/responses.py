@@ -43,7 +43,9 @@ class ResponseRow(_Row):
     view: str = Field(description="the video's view (plan, front)")
     item: str = Field(description="the item: <task>/<condition>, its folder in the stimulus set")
     language: str = Field(
-        "en", description="the language the item and its measures were shown in (the codebook's languages: files)"
+        "en",
+        description="the language the item and its measures were shown in: the participant's list's "
+        "(the codebook's languages: files)",
     )
     measure: str = Field(description="which measure the row holds (see measures)")
     value: str = Field(description="the measure's value (see measures)")
@@ -62,6 +64,9 @@ class ParticipantRow(_Row):
 
     participant: str = Field(description="the participant's id")
     list_id: str = Field(description="the list assigned (least-filled at arrival)")
+    language: str = Field(
+        "en", description="the language of that list: the pages, measures and words the participant was shown"
+    )
     status: str = Field(
         description="completed | active | dropped (no activity past the expiry) | declined (no consent)"
     )

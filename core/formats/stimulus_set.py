@@ -138,6 +138,8 @@ class TaskEntry(_Model):
     robot_lines: int
     narration: dict[str, NarrationInfo]
     ist: ISTSentences | None = None
+    # A set of several languages: the task's IST pair in each (``ist`` is the first language's).
+    ist_by_language: dict[str, ISTSentences] | None = None
 
 
 class ItemView(_Model):

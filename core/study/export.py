@@ -68,10 +68,10 @@ def _measures(instruments: dict[str, Any]) -> dict[str, str]:
 
 
 def _response_rows(
-    s: Any, people: dict[str, Participant], answered: dict[str, set[int]], languages: dict[str, str]
+    s: Any, people: dict[str, Participant], answered: dict[str, set[int]], language_of: Callable[[str, str], str]
 ) -> Iterator[ResponseRow]:
     """Every stored measure as a row, in participant and position order; notes who answered what.
-    ``languages``: each item's language (a set built before languages were recorded is English)."""
+    ``language_of(list_id, item)``: the language the row was shown in."""
     for r in s.scalars(select(Response).order_by(Response.participant_id, Response.position, Response.id)):
         answered.setdefault(r.participant_id, set()).add(r.position)
         yield ResponseRow(
@@ -82,7 +82,7 @@ def _response_rows(
             condition=r.condition,
             view=r.view,
             item=r.item,
-            language=languages.get(r.item, "en"),
+            language=language_of(r.list_id, r.item),
             measure=r.measure,
             value=r.value,
             detail=r.detail or "",
@@ -93,12 +93,17 @@ def _response_rows(
 
 
 def _participant_rows(
-    people: dict[str, Participant], answered: dict[str, set[int]], now: Any, ext: Callable[[str | None], str]
+    people: dict[str, Participant],
+    answered: dict[str, set[int]],
+    now: Any,
+    ext: Callable[[str | None], str],
+    language_of: Callable[[str, str], str],
 ) -> Iterator[ParticipantRow]:
     for p in people.values():
         yield ParticipantRow(
             participant=p.id,
             list_id=p.list_id,
+            language=language_of(p.list_id, ""),
             status=status_of(p, now),
             stage=p.stage,
             items_answered=len(answered.get(p.id, ())),
@@ -113,6 +118,19 @@ def _participant_rows(
             session_id=ext(p.session_id),
             comments=p.comments or "",
         )
+
+
+def _language_of(meta: dict[str, str]) -> Callable[[str, str], str]:
+    """(list id, item) -> the language it was shown in: the participant's list's; for a list the set does not
+    have (a lab session's), its item's, else the set's first language (English for a database of an older set)."""
+    lists = json.loads(meta.get("list_languages", "{}"))
+    items = json.loads(meta.get("item_languages", "{}"))
+    first = next(iter(json.loads(meta.get("languages", "{}"))), "en")
+
+    def language_of(list_id: str, item: str) -> str:
+        return lists.get(list_id) or items.get(item) or first
+
+    return language_of
 
 
 def _write_events(s: Any, path: Path) -> None:
@@ -176,9 +194,9 @@ def export(db_url: str, out: Path, raw_ids: bool = False, format: str = "mentali
         with db.session() as s:
             people = {p.id: p for p in s.scalars(select(Participant).order_by(Participant.started_at))}
             answered: dict[str, set[int]] = {}  # filled by the responses, read by the participants' rows
-            languages = json.loads(meta.get("item_languages", "{}"))
-            n_rows = write_rows(paths[RESPONSES], ResponseRow, _response_rows(s, people, answered, languages))
-            write_rows(paths[PARTICIPANTS], ParticipantRow, _participant_rows(people, answered, now, ext))
+            language_of = _language_of(meta)
+            n_rows = write_rows(paths[RESPONSES], ResponseRow, _response_rows(s, people, answered, language_of))
+            write_rows(paths[PARTICIPANTS], ParticipantRow, _participant_rows(people, answered, now, ext, language_of))
             _write_events(s, paths[EVENTS])
         rel = {k: p.relative_to(out).as_posix() for k, p in paths.items()}
         codebook = _codebook(meta, raw_ids, now, rel, {RESPONSES: n_rows, PARTICIPANTS: len(people)})

@@ -60,10 +60,21 @@ class TooManyEvents(StudyError, TooMany):
 
 def set_languages(manifest: Any) -> dict[str, dict[str, str]]:
     """Each language of a set's items and the sha256 of its language files (as the items name them)."""
-    out = {manifest.study.language: dict(manifest.study.language_files)}
+    out: dict[str, dict[str, str]] = {}
     for item in manifest.items:
         out.setdefault(item.language, dict(item.language_files))
+    if manifest.study.language not in out:
+        out[manifest.study.language] = dict(manifest.study.language_files)
     return out
+
+
+def least_filled_in_language(counts: dict[str, int], lists_of: dict[str, list[str]]) -> str:
+    """A new participant's list: the language with the fewest counted sessions (the first of the set's
+    languages among equals), then its least-filled list (the first in lists.csv among equals). So the
+    languages fill side by side, and each language's lists as one language's would."""
+    languages = [lang for lang, ids in lists_of.items() if ids]
+    language = min(languages, key=lambda lang: (sum(counts.get(i, 0) for i in lists_of[lang]), languages.index(lang)))
+    return least_filled(counts, lists_of[language])
 
 
 def token_hash(token: str) -> str:
@@ -93,8 +104,10 @@ class Study:
     def __init__(
         self, sset: StimulusSet, instruments: Instruments, db: Database, clock: Callable[[], dt.datetime] = utcnow
     ) -> None:
-        # The instruments in the set's language (default.it.toml beside default.toml for an Italian set).
-        instruments = load_for_language(instruments, sset.manifest.study.language)
+        # The instruments in each of the set's languages (default.it.toml beside default.toml for Italian);
+        # ``ins`` is the first language's (the codebook's measures, a frozen design's instruments).
+        self.by_language = {lang: load_for_language(instruments, lang) for lang in sset.languages}
+        instruments = self.by_language[sset.languages[0]]
         self.sset, self.ins, self.db, self.clock = sset, instruments, db, clock
         if sset.freeze is not None:  # a frozen design is served only with the instruments it froze
             verify_instruments(instruments.source, sset.freeze, sset.root)
@@ -110,6 +123,8 @@ class Study:
             # each item's language and each language's files (sha256), for the export's rows and codebook
             item_languages=json.dumps({it.item: it.language for it in sset.manifest.items}),
             languages=json.dumps(set_languages(sset.manifest), ensure_ascii=False),
+            # each list's language: a participant's language is their list's (the export's rows, the report)
+            list_languages=json.dumps({lid: sset.list_language(lid) for lid in sset.list_ids}),
         )
         # every participant assigned from now on is marked with the freeze they were served under
         self.freeze_sha256 = sset.freeze.sha256 if sset.freeze is not None else None
@@ -117,13 +132,18 @@ class Study:
             db.record_freeze(sset.freeze.sha256, sset.freeze.raw)
         self.expire = dt.timedelta(minutes=instruments.expire_minutes)
         # The pages' languages: the set's (a page shows the first until a session's state names one).
-        self.languages: tuple[str, ...] = (sset.manifest.study.language,)
+        self.languages: tuple[str, ...] = tuple(sset.languages)
+        self.lists_of = {lang: sset.lists_in(lang) for lang in self.languages}
         self.orders = store.Orders()
         self.presentations = store.Presentations()
 
     def ins_for(self, language: str) -> Instruments:
         """The instruments shown to participants in ``language`` (one of :attr:`languages`)."""
-        return self.ins
+        return self.by_language.get(language, self.ins)
+
+    def language_of(self, p: Person) -> str:
+        """The participant's language: their list's (the server's assignment; nothing the page asks for)."""
+        return self.sset.list_language(p.list_id)
 
     def _touch(self, p: Person, now: dt.datetime, force: bool = True) -> None:
         if not force and now - p.last_seen_at < TOUCH_EVERY:
@@ -163,11 +183,11 @@ class Study:
                 tx.event("resumed", p.id, by="external_id")
             else:
                 counts = fill_counts(tx.conn, self.sset.list_ids, now)
-                list_id = least_filled(counts, self.sset.list_ids)
+                list_id = least_filled_in_language(counts, self.lists_of)
                 items = self.sset.lists[list_id]
                 seed = secrets.randbits(63)
                 order = [it.to_dict() for it in items]
-                attention = self.ins.attention_positions(seed, len(items))
+                attention = self.ins_for(self.sset.list_language(list_id)).attention_positions(seed, len(items))
                 pid = uuid.uuid4().hex
                 tx.conn.execute(
                     store.INSERT_PARTICIPANT,
@@ -193,7 +213,8 @@ class Study:
                 )
                 p = tx.person = Person((pid, list_id, seed, "consent", 0, "active", now, None), order, attention)
                 tx.on_commit.append(functools.partial(self.orders.add, pid, (order, attention)))
-                tx.event("assigned", p.id, list_id=list_id, seed=seed, fill=counts)
+                language = self.sset.list_language(list_id)
+                tx.event("assigned", p.id, list_id=list_id, seed=seed, fill=counts, language=language)
             return token, self._state(tx, p, token, now)
 
     def state(self, token: str) -> dict[str, Any]:
@@ -246,7 +267,7 @@ class Study:
                 if shown is None:
                     raise OutOfTurn(f"item {position} was not shown yet; fetch the state first")
                 try:
-                    rows = measure_rows(self.ins, p, position, shown, answer, now)
+                    rows = measure_rows(self.ins_for(self.language_of(p)), p, position, shown, answer, now)
                 except InvalidAnswer as exc:
                     raise InvalidRequest(str(exc)) from None
                 tx.conn.execute(store.INSERT_RESPONSES, rows)  # one executemany
@@ -303,14 +324,15 @@ class Study:
         raise NoSuchSession("no such medium for this session")
 
     def _state(self, tx: Tx, p: Person, token: str, now: dt.datetime, new_item: bool = False) -> dict[str, Any]:
-        pages = self.ins.pages
+        language = self.language_of(p)
+        pages = self.ins_for(language).pages
         state: dict[str, Any] = {
             "participant": p.id,
             "stage": p.stage,
             "position": p.position,
             "total": len(p.order),
             "title": pages["title"],
-            "lang": self.languages[0],
+            "lang": language,
         }
         if p.stage in ("consent", "instructions", "debrief", "declined"):
             state["text"] = pages[p.stage]
@@ -329,10 +351,12 @@ class Study:
     def layout(self, p: Person, position: int) -> dict[str, Any]:
         """The item's layout for this participant: the seeded draw plus the IST sentences of its task."""
         item = p.order[position]
-        lay = self.ins.layout(p.seed, position, p.attention)
-        own = self.sset.ist_sentences(item["task"])
+        language = self.language_of(p)
+        ins = self.ins_for(language)
+        lay = ins.layout(p.seed, position, p.attention)
+        own = self.sset.ist_sentences(item["task"], language)
         pair = (own.mentalistic, own.mechanistic) if own else None
-        ment, mech = pair or (self.ins.ist["mentalistic"], self.ins.ist["mechanistic"])
+        ment, mech = pair or (ins.ist["mentalistic"], ins.ist["mechanistic"])
         left, right = (ment, mech) if lay["side"] == "mentalistic_left" else (mech, ment)
         return lay | {"ist_left": left, "ist_right": right}
 
@@ -350,18 +374,19 @@ class Study:
             tx.event("item_shown", p.id, position=pos)
         tx.on_commit.append(functools.partial(self.presentations.add, p.id, pos, shown))
         lay = shown[1]
-        ist = self.ins.ist
+        ins = self.ins_for(self.language_of(p))
+        ist = ins.ist
         base = f"/api/p/{token}/media/{pos}"
         return {
             "video": f"{base}/video",
             "subtitles": f"{base}/subtitles" if p.order[pos]["condition"] != BARE else None,
-            "video_failed": self.ins.pages["video_failed"],
+            "video_failed": ins.pages["video_failed"],
             "ist": {"prompt": ist["prompt"], "left": lay["ist_left"], "right": lay["ist_right"]}
             | {k: ist[k] for k in ("min", "max", "start")},
             "godspeed": {
-                "prompt": self.ins.godspeed_prompt,
-                "points": self.ins.points,
+                "prompt": ins.godspeed_prompt,
+                "points": ins.points,
                 "rows": [{"left": r["left"], "right": r["right"]} for r in lay["rows"]],
             },
-            "why": {"prompt": self.ins.why_prompt, "max_chars": self.ins.why_max_chars},
+            "why": {"prompt": ins.why_prompt, "max_chars": ins.why_max_chars},
         }

@@ -6,6 +6,11 @@ per condition, completion and exclusions, a balance check), per-cell descriptive
 and of each Godspeed subscale, Cronbach's alpha per subscale, the mixed model of the slider
 (:mod:`core.study.analysis`), plots (:mod:`core.study.report_plots`) and the free-text answers
 per condition with their mentalistic-vocabulary counts (:mod:`core.study.vocabulary`).
+
+A set of several languages (a between-participants factor): the counts say the participants per
+language (each participant's is their list's), and the model of the slider is fitted again within
+each language (``models_by_language``), the frame effect per language beside the pooled one; the
+pooled model has no language term.
 """
 
 from __future__ import annotations
@@ -44,6 +49,41 @@ def open_database(url: str) -> Database:
         return Database(url)
     except DatabaseError as exc:
         raise ReportError(str(exc)) from None
+
+
+def _add_languages(db: Database, data: dataset.StudyData) -> list[str]:
+    """Each participant's and rated item's language (their list's, as the server assigned it) as a
+    ``language`` column; returns the study's languages in the set's order (["en"] for an older set)."""
+    meta = db.meta()
+    lists = json.loads(meta.get("list_languages", "{}"))
+    languages = list(dict.fromkeys([*json.loads(meta.get("languages", "{}")), *lists.values()])) or ["en"]
+    for frame in (data.participants, data.items):
+        frame["language"] = [lists.get(str(lid), languages[0]) for lid in frame["list_id"]]
+    return languages
+
+
+def _per_language(data: dataset.StudyData, languages: list[str]) -> dict[str, Any]:
+    """Participants per language (by status), and those analysed with their ratings."""
+    p, a = data.participants, data.analysed
+    return {
+        lang: {
+            "participants": int((p["language"] == lang).sum()),
+            "by_status": {str(k): int(v) for k, v in p.loc[p["language"] == lang, "status"].value_counts().items()},
+            "analysed": int(a.loc[a["language"] == lang, "participant"].nunique()),
+            "ratings": int((a["language"] == lang).sum()),
+        }
+        for lang in languages
+    }
+
+
+def _models_by_language(
+    data: dataset.StudyData, settings: AnalysisSettings, languages: list[str], mode: str | None
+) -> dict[str, Any]:
+    """The model of the slider within each language (the frame effect per language), on ``mode``'s data."""
+    if len(languages) < 2 or mode is None:
+        return {}
+    a = data.analysed
+    return {lang: analysis.fit_model(a[(a["language"] == lang) & (a["mode"] == mode)], settings) for lang in languages}
 
 
 def _counts(data: dataset.StudyData) -> dict[str, Any]:
@@ -153,18 +193,22 @@ def build_report(db: Database, analysis_file: Path | None = None) -> tuple[dict[
     if analysis_file is None and (frozen := frozen_settings(db)) is not None:
         settings, source = frozen  # a frozen design is analysed as it was frozen unless --analysis says otherwise
     data = dataset.load(db, exclusions=settings.exclusions)
+    languages = _add_languages(db, data)
     model, models = _models(data, settings)
+    counts = _counts(data) | {"languages": languages, "per_language": _per_language(data, languages)}
     report = {
         "database": make_url(db.url).render_as_string(hide_password=True),
         "generated_utc": utcnow().isoformat(timespec="seconds"),
         "provenance": provenance(db, settings),  # the set's sha256, whether the design was frozen (study freeze)
-        "counts": _counts(data),
+        "counts": counts,
         "balance": _balance(data),
         "analysis": {"file": source, **settings.model_dump()},
         "cells": analysis.cells(data.analysed),
         "godspeed": _godspeed(data),
         "model": model,
         "models": models,
+        # a set of several languages: the model within each language (its frame effect), on the model's data
+        "models_by_language": _models_by_language(data, settings, languages, model.get("data")),
         "free_text": _free_text(data),
     }
     return _clean(report), data
@@ -195,6 +239,16 @@ def summary(report: dict[str, Any]) -> list[str]:
         f"participants: {c['participants']} ({', '.join(f'{k} {v}' for k, v in c['by_status'].items()) or 'none'}); "
         f"analysed: {c['analysed']['participants']} participants, {c['analysed']['ratings']} ratings",
     ]
+    if len(c.get("per_language", {})) > 1:
+        lines.append(
+            "languages: "
+            + ", ".join(f"{k} {v['participants']} ({v['analysed']} analysed)" for k, v in c["per_language"].items())
+        )
+    for lang, lm in report.get("models_by_language", {}).items():
+        if lm.get("error"):
+            lines.append(f"  {lang}: {lm['error']}")
+        for t in analysis.frame_terms(lm.get("terms", [])):
+            lines.append(f"  {lang}: {t['term']:<24} {t['estimate']:+7.2f}  p = {t['p']:.3g}")
     if "provenance" in report:
         pv = report["provenance"]
         lines.append(f"design: {pv['status']}" + "".join(f"; freeze {f['sha256']}" for f in pv["freezes"]))

@@ -124,6 +124,12 @@ def render_markdown(r: dict[str, Any]) -> str:
         ["condition", "participants", "ratings"],
         [[k, str(v["participants"]), str(v["ratings"])] for k, v in c["per_condition"].items()],
     )
+    if len(c.get("per_language", {})) > 1:  # a language factor: each participant's is their list's
+        out += _table(
+            ["language", "participants", "completed", "analysed", "ratings"],
+            [[k, str(v["participants"]), str(v["by_status"].get("completed", 0)), str(v["analysed"]),
+              str(v["ratings"])] for k, v in c["per_language"].items()],
+        )  # fmt: skip
     out += ["### Balance", ""]
     for name, label in (("lists", "Completed sessions per list"), ("lab_frames", "Lab participants per frame")):
         b = r["balance"].get(name)
@@ -146,6 +152,10 @@ def render_markdown(r: dict[str, Any]) -> str:
     for mode, m in r["models"].items():
         if len(r["models"]) > 1:
             out += [f"### {mode} data alone", "", *_model(m)]
+    for lang, m in r.get("models_by_language", {}).items():
+        # the pooled model above has no language term; each language's frame effect is its own model's
+        out += [f"### The frame effect in {lang}", "", f"The same model on the {lang} participants alone.", ""]
+        out += _model(m)
     g = r["godspeed"]
     out += ["## Godspeed subscales", "", "Cronbach's alpha per subscale:", ""]
     out += _table(

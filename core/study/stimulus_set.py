@@ -43,6 +43,7 @@ class Item:
     video: str  # the view's video, relative to the set
     subtitles: str | None  # its WebVTT subtitles (explained items only)
     transcript: str | None
+    language: str = "en"  # the list's language: its items' words, its pages and its measures
 
     @property
     def explained(self) -> bool:
@@ -86,12 +87,29 @@ class StimulusSet:
     def list_ids(self) -> list[str]:
         return list(self.lists)
 
-    def ist_sentences(self, task: str) -> ISTSentences | None:
-        """The study file's InStance-Test sentences for ``task``, if it gave them."""
+    @property
+    def languages(self) -> list[str]:
+        """The set's languages, in the study file's order (one for a set of one language)."""
+        return list(self.manifest.study.languages or [self.manifest.study.language])
+
+    def list_language(self, list_id: str) -> str:
+        """The language of list ``list_id`` (the set's first for a list it does not have)."""
+        items = self.lists.get(list_id)
+        return items[0].language if items else self.languages[0]
+
+    def lists_in(self, language: str) -> list[str]:
+        """The lists of ``language``, in lists.csv order."""
+        return [lid for lid, items in self.lists.items() if items and items[0].language == language]
+
+    def ist_sentences(self, task: str, language: str | None = None) -> ISTSentences | None:
+        """The study file's InStance-Test sentences for ``task`` (in ``language`` in a set of several), if given."""
         try:
-            return self.manifest.task(task).ist
+            entry = self.manifest.task(task)
         except KeyError:
             return None
+        if language is not None and entry.ist_by_language:
+            return entry.ist_by_language.get(language)
+        return entry.ist
 
     def row(self, list_id: str, position: int) -> Item:
         """The row of ``list_id`` at ``position`` (1-based, as in lists.csv)."""
@@ -123,7 +141,7 @@ def load_stimulus_set(root: Path | str, verify: bool = True, check_freeze: bool 
         verify = False  # every file was just checked against the freeze, whose hashes are the manifest's
     try:
         manifest, raw = read_manifest(root)
-        rows = read_lists(root / LISTS, manifest.lists.groups)
+        rows = read_lists(root / LISTS, manifest.lists.groups, manifest.study.language)
     except FormatError as exc:
         raise StimulusSetError(str(exc)) from None
     lists: dict[str, list[Item]] = {}
@@ -136,10 +154,10 @@ def load_stimulus_set(root: Path | str, verify: bool = True, check_freeze: bool 
                 f"{where} line {n}: item {row.item!r} is not in manifest.json; rebuild the set"
             ) from None
         view = entry.views.get(row.view)
-        if view is None or entry.task != row.task or entry.condition != row.condition:
+        if view is None or entry.task != row.task or entry.condition != row.condition or entry.language != row.language:
             raise StimulusSetError(
                 f"{where} line {n}: {row.item} has no {row.view!r} view of task {row.task!r} in condition "
-                f"{row.condition!r}; rebuild the set"
+                f"{row.condition!r} and language {row.language!r}; rebuild the set"
             )
         subtitles = view.subtitles_vtt if entry.explained else None
         if entry.explained and subtitles is None:
@@ -155,6 +173,7 @@ def load_stimulus_set(root: Path | str, verify: bool = True, check_freeze: bool 
                 video=view.video,
                 subtitles=subtitles,
                 transcript=entry.transcript,
+                language=row.language,
             )
         )
     needed = sorted({rel for items in lists.values() for it in items for rel in (it.video, it.subtitles) if rel})
@@ -169,6 +188,8 @@ def load_stimulus_set(root: Path | str, verify: bool = True, check_freeze: bool 
         items.sort(key=lambda it: it.position)
         if len({it.position for it in items}) != len(items):
             raise StimulusSetError(f"{where}: list {list_id} has two rows at the same position; rebuild the set")
+        if len({it.language for it in items}) != 1:
+            raise StimulusSetError(f"{where}: list {list_id} has rows in several languages; rebuild the set")
     return StimulusSet(
         root=root, manifest=manifest, set_sha256=hashlib.sha256(raw).hexdigest(), lists=lists, freeze=frozen
     )

@@ -16,6 +16,8 @@ from pathlib import Path
 
 STUDY = Path(__file__).resolve().parents[2] / "evaluation" / "small_study.toml"
 PAPER = Path(__file__).resolve().parents[2] / "studies" / "paper.toml"
+# The small study in English and Italian, a between-participants factor (lists per language).
+BILINGUAL = Path(__file__).resolve().parents[2] / "evaluation" / "small_study_bilingual.toml"
 BUILD_DIR = ".build"
 # Short segments: every test video (25 to 40 s at 4 fps) is cut into several, and joined.
 SEGMENT = 24
@@ -45,6 +47,11 @@ def built_set(study: Path = STUDY, **options: object) -> tuple[Path, dict]:
 def reference() -> tuple[Path, dict]:
     """The test study built with 2 local workers, its videos in SEGMENT-frame segments: (its folder, the summary)."""
     return built_set(STUDY, workers=2, segment_frames=SEGMENT)
+
+
+def bilingual() -> tuple[Path, dict]:
+    """The bilingual test study, built as :func:`reference` builds the English one: (its folder, the summary)."""
+    return built_set(BILINGUAL, workers=2, segment_frames=SEGMENT)
 
 
 def item_files(out: Path) -> dict[str, str]:

@@ -162,6 +162,7 @@ def assemble(
                     for f in study.frames
                 },
                 ist=t.ist,
+                ist_by_language=t.ist_by_language or None,
             )
             for t in study.tasks
         ],

@@ -101,6 +101,8 @@ class StudyTask:
     ist: ISTSentences | None = None  # the task's own InStance-Test sentences (not part of its behaviour)
     # The screen's text of each say step, in order, per language other than English (not part of its behaviour).
     say_text: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    # In a study of several languages: the task's IST pair in each of them (``ist`` is the first's).
+    ist_by_language: dict[str, ISTSentences] = field(default_factory=dict)
 
     def spec(self) -> dict[str, Any]:
         """What the behaviour depends on, as plain data (hashed into the task's item keys)."""
@@ -326,8 +328,17 @@ class TaskEntry(TomlModel):
         given = {k: getattr(self, f"ist_{k}") for k in ("mentalistic", "mechanistic")}
         if any(v is not None for v in given.values()):
             for k, v in given.items():
-                if not isinstance(v, str) or not v.strip():
-                    raise At((f"ist_{k}",), "give both IST sentences of the task as text, or neither")
+                per_language = isinstance(v, dict) and v and all(isinstance(x, str) and x.strip() for x in v.values())
+                if not (isinstance(v, str) and v.strip()) and not per_language:
+                    raise At(
+                        (f"ist_{k}",),
+                        'give both IST sentences of the task as text (or per language: { en = "...", it = "..." }), '
+                        "or neither",
+                    )
+            if type(given["mentalistic"]) is not type(given["mechanistic"]) or (
+                isinstance(given["mentalistic"], dict) and set(given["mentalistic"]) != set(given["mechanistic"])
+            ):
+                raise At(("ist_mechanistic",), "give both IST sentences in the same form, for the same languages")
         if (self.scenario is None) == (self.steps is None):
             raise At((), 'give either scenario = "NAME" or world = "..." with steps = [...], not both or neither')
         if self.scenario is not None and "world" in self.model_fields_set:
@@ -337,9 +348,18 @@ class TaskEntry(TomlModel):
         return self
 
     def ist(self) -> ISTSentences | None:
-        if self.ist_mentalistic is None:
+        if self.ist_mentalistic is None or isinstance(self.ist_mentalistic, dict):
             return None
         return ISTSentences(mentalistic=self.ist_mentalistic.strip(), mechanistic=self.ist_mechanistic.strip())
+
+    def ist_by_language(self) -> dict[str, ISTSentences]:
+        """The IST pair of each language the task gives it in (``{ en = "...", it = "..." }``)."""
+        if not isinstance(self.ist_mentalistic, dict):
+            return {}
+        return {
+            lang: ISTSentences(mentalistic=text.strip(), mechanistic=self.ist_mechanistic[lang].strip())
+            for lang, text in self.ist_mentalistic.items()
+        }
 
 
 class StudyFile(TomlModel):
@@ -503,6 +523,28 @@ def _say_text(
     return out
 
 
+def _ist(
+    t: TaskEntry, languages: tuple[str, ...], here: str, source: str
+) -> tuple[ISTSentences | None, dict[str, ISTSentences]]:
+    """The task's IST pair (of the study's first language) and, in a study of several, each language's."""
+    by = t.ist_by_language()
+    if t.ist_mentalistic is None:
+        return None, {}
+    if not by:
+        if len(languages) > 1:
+            example = ", ".join(f'{lang} = "..."' for lang in languages)
+            _fail(
+                source,
+                f"{here}: ist_mentalistic",
+                f"a study of several languages gives the pair in each: {{ {example} }}",
+            )
+        return t.ist(), {}
+    missing = [lang for lang in languages if lang not in by]
+    if missing:
+        _fail(source, f"{here}: ist_mentalistic", f"no IST pair in {', '.join(missing)}; give one per study language")
+    return by[languages[0]], ({lang: by[lang] for lang in languages} if len(languages) > 1 else {})
+
+
 def _task(
     raw: Any, i: int, base: Path, source: str, seed: int, seen: set[str], languages: tuple[str, ...] = ("en",)
 ) -> StudyTask:
@@ -523,6 +565,7 @@ def _task(
     except ValidationError as exc:
         raise describe(f"{source}: {here}", exc, error=StudyError) from None
     task_seed = seed if t.seed is None else t.seed
+    ist, ist_by = _ist(t, languages, here, source)
     if t.scenario is not None:
         path = base / t.scenario
         try:
@@ -530,14 +573,14 @@ def _task(
         except ScenarioError as exc:
             _fail(source, f"{here}: scenario", f"{exc}")
         texts = _say_text(scenario, _scenario_texts(t, scenario, here, source), languages, here, source, False)
-        return StudyTask(tid, scenario, task_seed, t.scenario, t.ist(), texts)
+        return StudyTask(tid, scenario, task_seed, t.scenario, ist, texts, ist_by)
     steps, given = _split_texts(list(t.steps or []), here, source)
     try:
         scenario = parse_scenario({"name": tid, "world": t.world, "steps": steps}, f"{source}: {here}")
     except ScenarioError as exc:
         raise StudyError(str(exc)) from None
     texts = _say_text(scenario, given, languages, here, source, True)
-    return StudyTask(tid, scenario, task_seed, "inline", t.ist(), texts)
+    return StudyTask(tid, scenario, task_seed, "inline", ist, texts, ist_by)
 
 
 def parse_study(data: dict[str, Any], path: Path, sha256: str = "") -> Study:
