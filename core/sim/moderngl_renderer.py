@@ -274,14 +274,14 @@ out vec4 color;
 void main() { color = vec4(0.9, 0.1, 0.1, 1.0); }
 """
 # FXAA in the compact form of mattdesl/glsl-fxaa (after Timothy Lottes' FXAA): edges found from the
-# luma of the four diagonal neighbours, blurred along the edge only.
-_FXAA_FS = """
-#version 330
-uniform sampler2D frame;
-uniform vec2 inv;
-out vec4 color;
-void main() {
-    ivec2 q = ivec2(gl_FragCoord.xy);
+# luma of the four diagonal neighbours, blurred along the edge only. Two passes, because llvmpipe runs
+# both sides of a branch: the edge pass (_EDGE_FS) copies every pixel and marks the edges in the depth
+# buffer, then _FXAA_FS, depth-tested against the mark, shades only the blocks of pixels that hold an
+# edge (llvmpipe skips a block whose pixels all fail an early depth test). Both read the scene through
+# ``fc``, gl_FragCoord mirrored in y, so the frame comes out top row first (the video's order) without a
+# flip afterwards, each pixel the very value the one-pass filter gives the unmirrored frame.
+_EDGE_TEST = """
+    ivec2 q = ivec2(fc);
     vec3 m = texelFetch(frame, q, 0).rgb;
     vec3 luma = vec3(0.299, 0.587, 0.114);
     float lnw = dot(texelFetch(frame, q + ivec2(-1, -1), 0).rgb, luma);
@@ -291,8 +291,38 @@ void main() {
     float lm = dot(m, luma);
     float lmin = min(lm, min(min(lnw, lne), min(lsw, lse)));
     float lmax = max(lm, max(max(lnw, lne), max(lsw, lse)));
-    if (lmax - lmin < max(0.0625, lmax * 0.166)) { color = vec4(m, 1.0); return; }
-    vec2 p = gl_FragCoord.xy;
+    float range = lmax - lmin, edge = max(0.0625, lmax * 0.166);
+"""
+_EDGE_FS = (
+    """
+#version 330
+uniform sampler2D frame;
+uniform float height;
+out vec4 color;
+void main() {
+    vec2 fc = vec2(gl_FragCoord.x, height - gl_FragCoord.y);
+"""
+    + _EDGE_TEST
+    + """
+    color = vec4(m, 1.0);
+    gl_FragDepth = range < 0.999 * edge ? 0.0 : 1.0;  // a hair wider than the filter's own test
+}
+"""
+)
+_FXAA_FS = (
+    """
+#version 330
+uniform sampler2D frame;
+uniform vec2 inv;
+uniform float height;
+out vec4 color;
+void main() {
+    vec2 fc = vec2(gl_FragCoord.x, height - gl_FragCoord.y);
+"""
+    + _EDGE_TEST
+    + """
+    if (range < edge) { color = vec4(m, 1.0); return; }
+    vec2 p = fc;
     vec2 dir = vec2(-((lnw + lne) - (lsw + lse)), (lnw + lsw) - (lne + lse));
     float reduce = max((lnw + lne + lsw + lse) * 0.03125, 1.0 / 128.0);
     float rcp = 1.0 / (min(abs(dir.x), abs(dir.y)) + reduce);
@@ -304,6 +334,7 @@ void main() {
     color = vec4((lb < lmin || lb > lmax) ? a : b, 1.0);
 }
 """
+)
 
 
 def heightfield(world: World, boxes: tuple[Box, ...], cell: float = HEIGHTFIELD_CELL) -> tuple[np.ndarray, tuple]:
@@ -382,8 +413,10 @@ class Scene:
                 first += n
                 vao = self._vao(self._draw, rows, "3f 2f 2f 3f", "in_pos", "in_uv", "in_light", "in_tint")
                 self._groups.append((self._texture(q.material), vao))
+            quad = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype="f4")[None]  # at depth 0.5
+            self._edges = self._program(_FULLSCREEN_VS, _EDGE_FS)
+            self._edges_quad = self._vao(self._edges, quad, "2f", "in_pos")
             self._fxaa = self._program(_FULLSCREEN_VS, _FXAA_FS)
-            quad = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype="f4")[None]
             self._screen = self._vao(self._fxaa, quad, "2f", "in_pos")
         self._targets: dict[tuple[int, int], tuple[Any, Any, Any]] = {}
 
@@ -552,7 +585,12 @@ class Scene:
             colour.filter = (moderngl.LINEAR, moderngl.LINEAR)
             colour.repeat_x = colour.repeat_y = False
             scene = self._keep(ctx.framebuffer([colour], self._keep(ctx.depth_renderbuffer((width, height)))))
-            out = self._keep(ctx.framebuffer([self._keep(ctx.renderbuffer((width, height), 4))]))
+            out = self._keep(
+                ctx.framebuffer(
+                    [self._keep(ctx.renderbuffer((width, height), 4))],
+                    self._keep(ctx.depth_renderbuffer((width, height))),  # the edge pass's mark
+                )
+            )
             self._targets[(width, height)] = (scene, colour, out)
         return self._targets[(width, height)]
 
@@ -567,22 +605,29 @@ class Scene:
             scene.use()
             scene.clear(*SKY_RGB, 1.0, depth=1.0)
             ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)  # back faces unseen, as the EGL plugin draws
+            ctx.depth_func = "<"
             self._draw["mvp"].write(_mat(proj @ view))
             self._lightmap.use(1)
             for texture, vao in self._groups:
                 texture.use(0)
                 vao.render(moderngl.TRIANGLES)
-            target = scene
-            if FXAA:
-                out.use()
-                ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-                colour.use(0)
-                self._fxaa["frame"].value = 0
-                self._fxaa["inv"].value = (1.0 / width, 1.0 / height)
-                self._screen.render(moderngl.TRIANGLES)
-                target = out
-            data = target.read(components=4, alignment=1)  # RGBA: llvmpipe's own layout, no conversion
-        return np.frombuffer(data, dtype=np.uint8).reshape(height, width, 4)[::-1, :, :3].copy()
+            if not FXAA:
+                data = scene.read(components=4, alignment=1)
+                return np.frombuffer(data, dtype=np.uint8).reshape(height, width, 4)[::-1, :, :3].copy()
+            out.use()
+            ctx.disable(moderngl.CULL_FACE)
+            colour.use(0)
+            for program in (self._edges, self._fxaa):
+                program["frame"].value = 0
+                program["height"].value = float(height)
+            self._fxaa["inv"].value = (1.0 / width, 1.0 / height)
+            ctx.depth_func = "1"  # the edge pass writes every pixel, and the mark: depth 1 at an edge, else 0
+            self._edges_quad.render(moderngl.TRIANGLES)
+            ctx.depth_func = "<"  # the quad's 0.5 passes where the mark is 1
+            self._screen.render(moderngl.TRIANGLES)
+            image = np.empty((height, width, 3), dtype=np.uint8)  # rows already top first (mirrored in the passes)
+            out.read_into(image, components=3, alignment=1)
+        return image
 
     def close(self) -> None:
         """Release this scene's GL objects (the context stays for the process's next scene)."""
