@@ -13,6 +13,7 @@ floor), and builds the :class:`World` the simulator, the costmap and the languag
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -106,6 +107,8 @@ class World:
     # What visitors ask for that no place here has ("a cup of coffee" in a bookstore): the semantic
     # layer ranks it like a place, and where it fits best the robot does not move.
     unserved: tuple[str, ...] = ()
+    # The [names.<code>] tables: per language code, (key, name) pairs, a key a waypoint id or "world".
+    names: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = ()
 
     @property
     def width(self) -> float:
@@ -126,6 +129,24 @@ class World:
     @property
     def waypoint_ids(self) -> tuple[str, ...]:
         return tuple(w.id for w in self.waypoints)
+
+    def names_in(self, language: str) -> dict[str, str]:
+        """The world's names in ``language`` ({waypoint id or "world": name}); empty when it has none."""
+        return dict(dict(self.names).get(language, ()))
+
+    def check_names(self, language: str) -> dict[str, str]:
+        """The names in ``language`` (see :meth:`names_in`), every place and the world named; WorldError otherwise."""
+        if language == "en":
+            return {"world": self.name.replace("_", " "), **{w.id: w.name for w in self.waypoints}}
+        names = self.names_in(language)
+        for key in ("world", *self.waypoint_ids):
+            if not names.get(key):
+                what = "the world itself" if key == "world" else f"the place {key!r}"
+                raise WorldError(
+                    f'world {self.name!r} has no {language!r} name for {what}; add {key} = "..." '
+                    f"to its [names.{language}] table ({self.source or 'the world file'})"
+                )
+        return names
 
     def material(self, kind: str) -> str | None:
         """The material (a name in ``worlds/textures/materials.toml``) of this kind, or None: flat colour."""
@@ -154,7 +175,18 @@ def load_world(name_or_path: str | Path) -> World:
             known = ", ".join(world_names())
             raise WorldError(f"unknown world {str(name_or_path)!r}: choose one of {known}, or give a .toml path")
         path = candidate
-    return parse_world(read_toml(path, WorldError, "world file"), source=str(path))
+    world = parse_world(read_toml(path, WorldError, "world file"), source=str(path))
+    _LOADED[world.name] = world
+    return world
+
+
+# The worlds this process loaded, by name: a snapshot names its world, and the narrator finds its names here.
+_LOADED: dict[str, World] = {}
+
+
+def world_named(name: str) -> World:
+    """The world called ``name``: the one this process loaded last by that name, else the shipped one."""
+    return _LOADED[name] if name in _LOADED else load_world(name)
 
 
 def read_toml(path: Path, error: type[Exception], what: str) -> dict[str, Any]:
@@ -308,6 +340,9 @@ class WorldFile(TomlModel):
     unserved: Annotated[list[str], _phrases("what no place here has")] = Field(default_factory=list)
     requests: dict[str, Requests] = Field({}, description="waypoint id (or none) = requests that meant it")
     materials: dict[str, str] = Field({}, description="object kind (or floor) = a material of textures/materials.toml")
+    names: dict[str, dict[str, str]] = Field(
+        {}, description="[names.<language code>]: waypoint id (or world) = its name in that language"
+    )
 
     @field_validator("display_name", mode="before")
     @classmethod
@@ -352,6 +387,14 @@ class WorldFile(TomlModel):
         for wp_id in self.requests:
             if wp_id not in ids and wp_id != "none":
                 raise At(("requests", wp_id), f"no waypoint {wp_id!r}; choose among {', '.join(ids)}, or none")
+        for code, table in self.names.items():
+            if not re.fullmatch(r"[a-z]{2,3}", code) or code == "en":
+                raise At(("names", code), "expected a language code other than en (2 or 3 lower-case letters), e.g. it")
+            for key, value in table.items():
+                if key not in ids and key != "world":
+                    raise At(("names", code, key), f"no waypoint {key!r}; choose among {', '.join(ids)}, or world")
+                if not value.strip():
+                    raise At(("names", code, key), "expected a name, got an empty string")
         return self
 
 
@@ -403,6 +446,7 @@ def parse_world(data: dict[str, Any], source: str = "<world>") -> World:
         source=source,
         materials=tuple(f.materials.items()),
         unserved=(*f.unserved, *unmet),
+        names=tuple((code, tuple(table.items())) for code, table in f.names.items()),
     )
 
 

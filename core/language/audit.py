@@ -39,10 +39,11 @@ from itertools import pairwise
 from typing import Any
 
 from core.language.past import episode_durations, episode_numbers
-from core.language.rules.narrator import case_holds, format_number, snapshot_fields
+from core.language.rules.narrator import case_holds, format_number, localized_fields, snapshot_fields
 from core.language.rules.text import expand_contractions, find, load_prompt, stem
 from core.language.situations import situation_facts
 from core.language.types import Decision, Frame, Snapshot
+from core.language.wording import names_said
 
 _NUM = r"[-+]?\d+(?:\.\d+)?"
 _QUOTED = re.compile(r"“[^”]*”|\"[^\"]*\"|«[^»]*»")
@@ -187,11 +188,12 @@ def _blank(text: str, spans: Iterable[tuple[int, int]]) -> str:
     return "".join(chars)
 
 
-def _strip_reported(text: str, snapshot: Snapshot) -> str:
+def _strip_reported(text: str, snapshot: Snapshot, language: str = "en") -> str:
     """The text without quoted spans and place names (reported words and names are not claims)."""
     t = _QUOTED.sub(" ", text.replace("\u2212", "-").replace("\u2019", "'"))
     names = [*snapshot.places, snapshot.target.name if snapshot.target else "", snapshot.world]
     names += [n.replace("_", " ") for n in names]
+    names += names_said(snapshot, language)  # another language's: the world's, with and without the article
     for name in sorted({n for n in names if n.strip()}, key=len, reverse=True):
         t = re.sub(rf"(?<!\w){re.escape(name)}(?!\w)", " ", t, flags=re.IGNORECASE)
     return t
@@ -291,16 +293,18 @@ def line_facts(
     from core.language.locale import delocalize_numbers
 
     text = delocalize_numbers(text or "", language)
-    fields = snapshot_fields(snapshot, decision, random.Random(0))
-    holds = case_holds(snapshot, decision, fields)
+    cases, fields = localized_fields(snapshot, decision, random.Random(0), language)  # cases: values as they are
+    holds = case_holds(snapshot, decision, cases)
     facts = situation_facts()
-    return facts.required(situation, holds, fields), facts.missing(text or "", situation, holds, fields)
+    return facts.required(situation, holds, fields), facts.missing(text or "", situation, holds, fields, language)
 
 
-def fact_problems(text: str, situation: str, snapshot: Snapshot, decision: Decision | None = None) -> list[str]:
+def fact_problems(
+    text: str, situation: str, snapshot: Snapshot, decision: Decision | None = None, language: str = "en"
+) -> list[str]:
     """One problem per fact of the situation that ``text`` does not say (see :func:`line_facts`)."""
-    fields = snapshot_fields(snapshot, decision, random.Random(0))
-    _, missing = line_facts(text, situation, snapshot, decision)
+    fields = snapshot_fields(snapshot, decision, random.Random(0), language)
+    _, missing = line_facts(text, situation, snapshot, decision, language)
     facts = situation_facts().facts
     out = []
     for name in missing:
@@ -326,10 +330,10 @@ def audit_utterance(
     cfg = _config(language)
     frame = Frame(frame)
     text = delocalize_numbers(text or "", language)
-    body = _strip_reported(text, snapshot)
+    body = _strip_reported(text, snapshot, language)
     number_problems = _check_numbers(body, snapshot, cfg)
     frame_problems = _check_frame(body, frame, cfg, language)
-    missing = fact_problems(text or "", situation, snapshot, decision) if situation else []
+    missing = fact_problems(text or "", situation, snapshot, decision, language) if situation else []
     return AuditResult(
         not frame_problems, not number_problems, frame_problems + number_problems + missing, facts=not missing
     )

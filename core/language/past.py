@@ -85,7 +85,11 @@ def _said(text: str) -> str:
 
 
 def past_fields(
-    snapshot: Snapshot, decision: Decision | None, fmt: Callable[[float, str, int | None], str]
+    snapshot: Snapshot,
+    decision: Decision | None,
+    fmt: Callable[[float, str, int | None], str],
+    place: Callable[[str], str] | None = None,
+    say: Callable[[str, str], str] | None = None,
 ) -> dict[str, str]:
     """The template fields of a past question's episode (``fmt`` is the narrator's ``format_number``).
 
@@ -94,7 +98,8 @@ def past_fields(
     began), ``ep_path`` (m), ``ep_recoveries``, ``ep_status`` (SUCCEEDED ...), ``ep_outcome``
     (in words), ``ep_reason`` (an abort's message), ``ep_by`` (user | random); and, whatever
     the episode, ``visited`` (every episode's place, in order), ``ep_count``, ``session_s``
-    (the session's age) and ``foil`` (a contrastive question's other place).
+    (the session's age) and ``foil`` (a contrastive question's other place). ``place`` names a
+    waypoint id and ``say`` gives a value's word in another language (core.language.wording).
     """
     if decision is None or decision.query not in PAST_QUERIES:
         return {}
@@ -102,12 +107,15 @@ def past_fields(
     eps = snapshot.episodes
     if eps:
         names = [e.goal_name for e in eps]
-        f["visited"] = names[0] if len(names) == 1 else ", then ".join([", ".join(names[:-1]), names[-1]])
+        then = ", then " if say is None else f", {say('words', 'then')} "
+        f["visited"] = names[0] if len(names) == 1 else then.join([", ".join(names[:-1]), names[-1]])
         f["ep_count"] = fmt(len(eps), "count", None)
     _, foil = contrast_places(decision)
     if foil:
         names = decision.option_names if isinstance(decision, Alternatives) else ()
-        f["foil"] = _said(names[1] if len(names) == 2 and names[1] else foil.replace("_", " "))
+        f["foil"] = _said(
+            names[1] if len(names) == 2 and names[1] else foil.replace("_", " ") if place is None else place(foil)
+        )
     ep = episode_about(snapshot, decision)
     if ep is None:
         return f
@@ -121,15 +129,15 @@ def past_fields(
         ep_end=fmt(end, "seconds", None),
         ep_path=fmt(ep.path_length, "distance", None),
         ep_recoveries=fmt(ep.recoveries, "count", None),
-        ep_status=ep.outcome.upper(),
-        ep_outcome=OUTCOME_WORDS.get(ep.outcome, ep.outcome),
+        ep_status=ep.outcome.upper() if say is None else say("status", ep.outcome.upper()),
+        ep_outcome=OUTCOME_WORDS.get(ep.outcome, ep.outcome) if say is None else say("outcome", ep.outcome),
         ep_by=ep.requested_by,
         ep_meaning=ep.meaning,
     )
     if ep.words and _said(ep.words):
         f["ep_words"] = _said(ep.words)
     if ep.reason:
-        f["ep_reason"] = _said(ep.reason)
+        f["ep_reason"] = _said(ep.reason if say is None else say("error", ep.reason))
     return f
 
 

@@ -97,27 +97,35 @@ class SituationFacts(BaseModel):
         _, facts = self.case_facts(situation, holds)
         return [f for f in facts if self.facts[f].available(fields)]
 
-    def missing(self, text: str, situation: str, holds: Mapping[str, bool], fields: Mapping[str, str]) -> list[str]:
-        """The required facts ``text`` does not say (see :func:`says_fields`)."""
+    def missing(
+        self, text: str, situation: str, holds: Mapping[str, bool], fields: Mapping[str, str], language: str = "en"
+    ) -> list[str]:
+        """The required facts ``text`` does not say (see :func:`says_fields`); ``language``: the line's
+        (a name is said with or without its article there: "alla cassa" says "la cassa")."""
         return [
             f
             for f in self.required(situation, holds, fields)
-            if not any(says_fields(text, g, fields) for g in self.facts[f].available(fields))
+            if not any(says_fields(text, g, fields, language) for g in self.facts[f].available(fields))
         ]
 
 
-def _says_name(text: str, value: str) -> bool:
+def _says_name(text: str, value: str, language: str = "en") -> bool:
     v = value.rstrip("…").strip()
     if not v:
         return True
-    return re.search(rf"(?<!\w){re.escape(v)}(?!\w)", text, re.IGNORECASE) is not None
+    forms = [v]
+    if language != "en":
+        from core.language.wording import values
+
+        forms = values(language).forms(v)
+    return any(re.search(rf"(?<!\w){re.escape(f)}(?!\w)", text, re.IGNORECASE) is not None for f in forms)
 
 
 def _says_number(text: str, value: str) -> bool:
     return re.search(rf"(?<![\w.]){re.escape(value)}(?![\d])", text) is not None
 
 
-def says_field(text: str, name: str, value: str) -> bool:
+def says_field(text: str, name: str, value: str, language: str = "en") -> bool:
     """Whether ``text`` says the field ``name`` with the value ``value`` (as the narrator formats it)."""
     if name in PERCENT_FIELDS:
         return re.search(rf"(?<![\d.]){re.escape(value)}\s*(%|percent\b)", text, re.IGNORECASE) is not None
@@ -125,12 +133,12 @@ def says_field(text: str, name: str, value: str) -> bool:
         return _says_number(text.replace("\u2212", "-"), value)
     if name == "places":  # a list: said when two thirds of it are (a model drops some of a long list)
         names = value.split(", ")
-        return 3 * sum(_says_name(text, p) for p in names) >= 2 * len(names)
-    return _says_name(text, value)
+        return 3 * sum(_says_name(text, p, language) for p in names) >= 2 * len(names)
+    return _says_name(text, value, language)
 
 
-def says_fields(text: str, group: Sequence[str], fields: Mapping[str, str]) -> bool:
-    return all(says_field(text, f, fields[f]) for f in group)
+def says_fields(text: str, group: Sequence[str], fields: Mapping[str, str], language: str = "en") -> bool:
+    return all(says_field(text, f, fields[f], language) for f in group)
 
 
 def template_says(template_fields: set[str], facts: SituationFacts, fact: str) -> bool:

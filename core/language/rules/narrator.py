@@ -74,13 +74,46 @@ def _sanitise(text: str) -> str:
 
 
 def snapshot_fields(
-    snapshot: Snapshot, decision: Decision | None = None, rng: random.Random | None = None
+    snapshot: Snapshot, decision: Decision | None = None, rng: random.Random | None = None, language: str = "en"
 ) -> dict[str, str]:
     """The template fields available for this snapshot, every number formatted by :func:`format_number`.
 
     A field that would be meaningless (no target, no distance yet, no error) is absent, so the
-    templates that need it are skipped.
+    templates that need it are skipped. ``language``: the names and values in its words
+    (:mod:`core.language.wording`: the world's [names.<language>], the phrasings' [values]).
     """
+    if language == "en":
+        return _fields(snapshot, decision, rng)
+    return localized_fields(snapshot, decision, rng, language)[1]
+
+
+def localized_fields(
+    snapshot: Snapshot, decision: Decision | None, rng: random.Random | None, language: str
+) -> tuple[dict[str, str], dict[str, str]]:
+    """(the fields with the places named in ``language`` and the values as they are, the fields all in
+    ``language``): the phrasings' cases are tried on the first, the templates filled with the second."""
+    if language == "en":
+        f = _fields(snapshot, decision, rng)
+        return f, f
+    from core.language.wording import wording
+
+    w = wording(language, snapshot.world)
+    s, d = w.snapshot(snapshot), w.decision(decision)
+    rng = rng or random.Random(0)
+    probe = random.Random()
+    probe.setstate(rng.getstate())  # both passes pick the same example
+    return _fields(s, d, probe, w.place), _fields(s, d, rng, w.place, w.say)
+
+
+def _fields(
+    snapshot: Snapshot,
+    decision: Decision | None = None,
+    rng: random.Random | None = None,
+    place: Callable[[str], str] | None = None,
+    say: Callable[[str, str], str] | None = None,
+) -> dict[str, str]:
+    """The fields (see :func:`snapshot_fields`); ``place`` names a waypoint id, ``say`` gives the
+    language's word for a value (status, source, recovery, error, outcome): English when None."""
     s = snapshot
     f: dict[str, str] = {
         "x": format_number(s.pose.x, "coord"),
@@ -95,6 +128,8 @@ def snapshot_fields(
         "nav_time": format_number(s.nav.navigation_time, "seconds"),
         "world": (s.world or "map").replace("_", " "),
     }
+    if say is not None:
+        f.update(source=say("source", f["source"]), status=say("status", f["status"]), world=say("world", s.world))
     if s.target is not None:
         f.update(
             target_name=s.target.name,
@@ -108,11 +143,11 @@ def snapshot_fields(
         if math.isfinite(s.nav.eta) and s.nav.eta >= 0.5:
             f["eta"] = format_number(s.nav.eta, "seconds")
     elif decision is not None and decision.target:
-        f["target_name"] = decision.target.replace("_", " ")
+        f["target_name"] = decision.target.replace("_", " ") if place is None else place(decision.target)
     if s.nav.error:
-        f["error"] = _sanitise(s.nav.error)
+        f["error"] = _sanitise(s.nav.error if say is None else say("error", s.nav.error))
     if s.recovery:
-        f["recovery"] = s.recovery
+        f["recovery"] = s.recovery if say is None else say("recovery", s.recovery)
     if s.places:
         f["places"] = ", ".join(s.places)
         f["example"] = (rng or random.Random(0)).choice(s.places)
@@ -122,7 +157,7 @@ def snapshot_fields(
         f["mentioned"] = _sanitise(decision.mentioned)
     if isinstance(decision, Alternatives) and len(decision.option_names) >= 2:  # a question's two places
         f["option_a"], f["option_b"] = (_sanitise(n) for n in decision.option_names[:2])
-    f.update(past_fields(s, decision, format_number))  # a question about the past: its episode
+    f.update(past_fields(s, decision, format_number, place, say))  # a question about the past: its episode
     return {k: v for k, v in f.items() if v != "n/a"}
 
 
@@ -204,10 +239,10 @@ class RulesNarrator:
         frame = Frame(frame)
         if situation not in SITUATIONS:
             raise ValueError(f"unknown situation {situation!r}; use one of {', '.join(SITUATIONS)}")
-        fields = snapshot_fields(snapshot, decision, rng)
+        cases, fields = localized_fields(snapshot, decision, rng, self.language)
         table: Mapping[str, list[str]] = self.phrasings[frame.value][situation]
         for case, templates in table.items():
-            if not _CASES[case](snapshot, decision, fields):
+            if not _CASES[case](snapshot, decision, cases):
                 continue
             usable = [t for t in templates if template_fields(t) <= fields.keys()]
             if usable:
@@ -220,8 +255,9 @@ class RulesNarrator:
         if self.language == "en":
             return text
         from core.language.locale import localize_numbers
+        from core.language.wording import values
 
-        return localize_numbers(text, self.language)
+        return values(self.language).contract(localize_numbers(text, self.language))
 
     def narrate(
         self,

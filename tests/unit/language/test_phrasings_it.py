@@ -48,7 +48,7 @@ def test_every_italian_variant_passes_the_italian_audit_and_says_its_facts(situa
         for d, decision in DECISIONS.items():
             if m == "no_places" and d == "unknown":
                 continue  # no phrasing lists the places of a world that has none
-            fields = snapshot_fields(snapshot, decision, random.Random(0))
+            fields = snapshot_fields(snapshot, decision, random.Random(0), language="it")
             by_frame: dict[Frame, list[str]] = {}
             for frame in Frame:
                 fallback = narrator._written(narrator.phrasings["fallback"][frame.value].format_map(fields))
