@@ -68,6 +68,7 @@ from core.formats import At, TomlModel, describe
 from core.formats.stimulus_set import BARE, Completion, ISTSentences
 from core.language.types import Frame
 from core.session.scenario import STEP_KINDS, Scenario, ScenarioError, load_scenario, parse_scenario
+from core.world import WorldError, load_world
 
 VIEWS = ("plan", "front")
 DESIGNS = ("between", "within")
@@ -594,6 +595,12 @@ def parse_study(data: dict[str, Any], path: Path, sha256: str = "") -> Study:
     seen: set[str] = set()
     languages = f.all_languages
     tasks = tuple(_task(raw, i, path.parent, source, f.seed, seen, languages) for i, raw in enumerate(f.task))
+    for task in tasks:  # the robot names the world's places in each language: a world lacking a name is refused
+        for lang in languages:
+            try:
+                load_world(task.scenario.world).check_names(lang)
+            except WorldError as exc:
+                _fail(source, f"task {task.id}: world", str(exc))
     completion = Completion(**(f.completion.model_dump(exclude_unset=True) if f.completion else {}))
     return Study(
         name, path, sha256, f.seed, f.frames, f.views, f.fps, f.size, f.llm, f.design, tasks, f.burn_in, completion,
