@@ -54,7 +54,7 @@ lme4:
 # jsPsych and the plugins `mentalist stimuli jspsych` copies into an experiment, from the npm registry at
 # set-up time, pinned (the experiment loads nothing from another host): into .venv/jspsych/node_modules.
 JSPSYCH := $(VENV)/jspsych
-JSPSYCH_PKGS := jspsych@8.3.0 @jspsych/plugin-html-button-response@2.1.0 @jspsych/plugin-survey-html-form@2.1.0
+JSPSYCH_PKGS := jspsych@8.3.0 @jspsych/plugin-html-button-response@2.1.0
 
 $(JSPSYCH)/.installed: Makefile | $(STAMP)
 	mkdir -p $(JSPSYCH)

@@ -9,6 +9,12 @@ time: each list's items in order, and ``layouts`` seeds, each with its attention
 every position's layout as :meth:`Instruments.layout` draws it, so the importer
 (:mod:`core.study.jspsych_import`) rebuilds from the seed exactly what was shown. The media are
 copied under opaque names (their sha256), so no URL names a frame, a view or a condition.
+
+The experiment speaks each list's language: the page's own words (buttons, labels, what a screen
+reader says) are the caller's catalogues (``web/locales/<code>.toml``'s ``[ui]``, passed in: the
+core reads no web file), the texts and measures the instruments of that language
+(:func:`core.study.instruments.load_for_language`); ``study.js`` holds them per language and the
+scripts hold no words of their own.
 """
 
 from __future__ import annotations
@@ -23,10 +29,10 @@ from pathlib import Path
 from typing import Any
 
 from core.errors import MentalistError
-from core.study.instruments import Instruments
+from core.study.instruments import Instruments, load_for_language
 from core.study.stimulus_set import StimulusSet
 
-FORMAT = "mentalist-jspsych/1"
+FORMAT = "mentalist-jspsych/2"  # 2: texts, measures and layouts per language
 STUDY_JS = "study.js"  # window.MENTALIST_STUDY: what experiment.js runs
 TEMPLATE_FILES = ("index.html", "experiment.js", "plugin-mentalist-item.js", "style.css")
 PAGE_STYLE = "../static/study.css"  # the study server's page style (web/static/), beside the template: one look
@@ -35,7 +41,6 @@ RUNTIME_FILES = {
     "jspsych/dist/index.browser.min.js": "lib/jspsych.js",
     "jspsych/css/jspsych.css": "lib/jspsych.css",
     "@jspsych/plugin-html-button-response/dist/index.browser.min.js": "lib/plugin-html-button-response.js",
-    "@jspsych/plugin-survey-html-form/dist/index.browser.min.js": "lib/plugin-survey-html-form.js",
 }
 CSP = (
     '<meta http-equiv="Content-Security-Policy" content="default-src \'self\'; '
@@ -77,14 +82,50 @@ def layouts(ins: Instruments, n_items: int, count: int) -> list[dict[str, Any]]:
     return out
 
 
-def experiment_study(sset: StimulusSet, ins: Instruments, media: dict[str, str], count: int) -> dict[str, Any]:
-    """What ``study.js`` holds: the texts, the lists (media by their opaque names) and the layouts."""
+def list_languages(sset: StimulusSet) -> dict[str, str]:
+    """Each list's language (its items', lists.csv's ``language``): a set of several languages has lists of each."""
+    return {list_id: sset.list_language(list_id) for list_id in sset.list_ids}
+
+
+def set_instruments(sset: StimulusSet, ins: Instruments) -> dict[str, Instruments]:
+    """The instruments of each language of the set's lists (``ins``, or its file of that language beside it)."""
+    return {lang: load_for_language(ins, lang) for lang in sset.languages if lang in list_languages(sset).values()}
+
+
+def _language(ins: Instruments, ui: dict[str, str], lengths: list[int], count: int) -> dict[str, Any]:
+    """One language's part of ``study.js``: the page's words, the texts and measures, the layouts."""
+    return {
+        "ui": ui,
+        "instruments_sha256": hashlib.sha256(ins.source.read_bytes()).hexdigest(),
+        "pages": ins.pages,
+        "ist": {k: ins.ist[k] for k in ("prompt", "min", "max", "start")},
+        "godspeed": {"prompt": ins.godspeed_prompt, "points": ins.points},
+        "why": {"prompt": ins.why_prompt, "max_chars": ins.why_max_chars},
+        "layouts": {str(n): layouts(ins, n, count) for n in lengths},
+    }
+
+
+def experiment_study(
+    sset: StimulusSet, ins: Instruments, ui: dict[str, dict[str, str]], media: dict[str, str], count: int
+) -> dict[str, Any]:
+    """What ``study.js`` holds: per language its words (``ui``: the catalogue of each language, as
+    ``web/locales`` has it), texts, measures and layouts; the lists (media by their opaque names)."""
+    languages = list_languages(sset)
+    by_language = set_instruments(sset, ins)
+    missing = sorted(set(by_language) - set(ui))
+    if missing:
+        raise JsPsychError(f"no page texts given for {', '.join(missing)}: the set's lists are in that language")
     lists: dict[str, list[dict[str, Any]]] = {}
     for list_id, items in sset.lists.items():
         rows = []
+        lang_ins = by_language[languages[list_id]]
         for index, it in enumerate(items):
-            own = sset.ist_sentences(it.task)
-            ment, mech = (own.mentalistic, own.mechanistic) if own else (ins.ist["mentalistic"], ins.ist["mechanistic"])
+            own = sset.ist_sentences(it.task, languages[list_id])
+            ment, mech = (
+                (own.mentalistic, own.mechanistic)
+                if own
+                else (lang_ins.ist["mentalistic"], lang_ins.ist["mechanistic"])
+            )
             rows.append(
                 it.to_dict()
                 | {
@@ -96,20 +137,20 @@ def experiment_study(sset: StimulusSet, ins: Instruments, media: dict[str, str],
                 }
             )
         lists[list_id] = rows
-    lengths = sorted({len(items) for items in sset.lists.values()})
     done = sset.manifest.study.completion
+    out_languages = {}
+    for lang, lang_ins in by_language.items():
+        lengths = sorted({len(sset.lists[lid]) for lid, ll in languages.items() if ll == lang})
+        out_languages[lang] = _language(lang_ins, ui[lang], lengths, count)
     return {
         "format": FORMAT,
         "set_sha256": sset.set_sha256,
-        "instruments_sha256": hashlib.sha256(ins.source.read_bytes()).hexdigest(),
-        "pages": ins.pages,
-        "ist": {k: ins.ist[k] for k in ("prompt", "min", "max", "start")},
-        "godspeed": {"prompt": ins.godspeed_prompt, "points": ins.points},
-        "why": {"prompt": ins.why_prompt, "max_chars": ins.why_max_chars},
+        "language": sset.manifest.study.language,  # the page's before a list is assigned
+        "languages": out_languages,
+        "list_languages": languages,
         "completion": done.model_dump(),
         "list_ids": sset.list_ids,
         "lists": lists,
-        "layouts": {str(n): layouts(ins, n, count) for n in lengths},
     }
 
 
@@ -127,11 +168,12 @@ def _copy_media(sset: StimulusSet, out: Path) -> dict[str, str]:
     return names
 
 
-def _page(template: Path, title: str, jatos: bool) -> str:
+def _page(template: Path, lang: str, title: str, jatos: bool) -> str:
     html = (template / "index.html").read_text(encoding="utf-8")
     esc = title.replace("&", "&amp;").replace("<", "&lt;")
     return (
-        html.replace("{{TITLE}}", esc)
+        html.replace("{{LANG}}", lang)
+        .replace("{{TITLE}}", esc)
         .replace("{{CSP}}", "" if jatos else CSP)  # JATOS serves the page with its own headers and channels
         .replace("{{JATOS}}", JATOS_SCRIPT if jatos else "")
     )
@@ -142,12 +184,16 @@ def write_experiment(
     ins: Instruments,
     out: Path,
     *,
+    ui: dict[str, dict[str, str]],
     template: Path,
     runtime: Path,
     count: int = 64,
     jatos: bool = False,
 ) -> dict[str, Any]:
-    """Write the experiment into ``out`` (and ``out/<study>.jzip`` with ``jatos``); returns a summary."""
+    """Write the experiment into ``out`` (and ``out/<study>.jzip`` with ``jatos``); returns a summary.
+
+    ``ui``: the page's words of each language of the set (``{code: catalogue}``); ``ins``: the
+    instruments, whose file of each list's language (beside it) gives that list's texts and measures."""
     versions = runtime_versions(runtime)
     for name in (*TEMPLATE_FILES, PAGE_STYLE):
         if not (template / name).is_file():
@@ -163,10 +209,12 @@ def write_experiment(
     for name in TEMPLATE_FILES[1:]:
         shutil.copyfile(template / name, out / name)
     shutil.copyfile(template / PAGE_STYLE, out / "study.css")
-    study = experiment_study(sset, ins, media, count)
+    study = experiment_study(sset, ins, ui, media, count)
     study_js = "window.MENTALIST_STUDY = " + json.dumps(study, ensure_ascii=False, separators=(",", ":")) + ";\n"
     (out / STUDY_JS).write_text(study_js, encoding="utf-8")
-    (out / "index.html").write_text(_page(template, ins.pages["title"], jatos=False), encoding="utf-8")
+    lang = study["language"] if study["language"] in study["languages"] else next(iter(study["languages"]))
+    title = study["languages"][lang]["pages"]["title"]
+    (out / "index.html").write_text(_page(template, lang, title, jatos=False), encoding="utf-8")
     summary: dict[str, Any] = {
         "out": str(out),
         "lists": len(sset.lists),
@@ -174,9 +222,10 @@ def write_experiment(
         "layouts": count,
         "jspsych": versions,
         "set_sha256": sset.set_sha256,
+        "languages": sorted(study["languages"]),
     }
     if jatos:
-        summary["jatos"] = str(write_jatos(out, sset, _page(template, ins.pages["title"], jatos=True)))
+        summary["jatos"] = str(write_jatos(out, sset, _page(template, lang, title, jatos=True)))
     return summary
 
 
@@ -247,4 +296,12 @@ def write_jatos(out: Path, sset: StimulusSet, page: str) -> Path:
     return archive
 
 
-__all__ = ["JsPsychError", "experiment_study", "layouts", "runtime_versions", "write_experiment"]
+__all__ = [
+    "JsPsychError",
+    "experiment_study",
+    "layouts",
+    "list_languages",
+    "runtime_versions",
+    "set_instruments",
+    "write_experiment",
+]

@@ -10,6 +10,9 @@ and the layout shown. Each participant becomes a row of ``participants``, each i
 against the one the record says was shown) and the rows of :func:`core.study.measures.measure_rows`
 — the server's own scoring, so the measure names and values are the server's. The database is
 bound to the set as the server binds it; a participant already in the database is skipped.
+
+Each list is read with the instruments of its language (:func:`core.study.jspsych.set_instruments`,
+as the experiment was written): the record's ``instruments_sha256`` must be that file's.
 """
 
 from __future__ import annotations
@@ -28,8 +31,9 @@ from sqlalchemy import select
 from core.errors import MentalistError
 from core.study import store
 from core.study.db import Database, Participant
-from core.study.flow import attention_summary, token_hash
+from core.study.flow import attention_summary, set_languages, token_hash
 from core.study.instruments import Instruments
+from core.study.jspsych import list_languages, set_instruments
 from core.study.measures import InvalidAnswer, measure_rows
 from core.study.stimulus_set import StimulusSet
 from core.study.store import Person
@@ -84,13 +88,27 @@ class Importer:
     """Imports runs of one set's experiment into one database (bound to the set as the server binds it)."""
 
     def __init__(self, sset: StimulusSet, ins: Instruments, db: Database) -> None:
-        self.sset, self.ins, self.db = sset, ins, db
-        self.instruments_sha256 = hashlib.sha256(ins.source.read_bytes()).hexdigest()
+        # each list's language, and the instruments of each language (default.it.toml beside default.toml)
+        self.languages, self.by_language = list_languages(sset), set_instruments(sset, ins)
+        first = self.by_language.get(sset.manifest.study.language) or next(iter(self.by_language.values()))
+        self.sset, self.ins, self.db = sset, first, db
+        self.instruments_sha256 = {
+            lang: hashlib.sha256(i.source.read_bytes()).hexdigest() for lang, i in self.by_language.items()
+        }
         db.bind_study(
             sset.set_sha256,
             sset.name,
             study_sha256=sset.study_sha256,
-            instruments=json.dumps(ins.describe(), ensure_ascii=False),
+            instruments=json.dumps(first.describe(), ensure_ascii=False),
+            # as core.study.flow.Study binds it: the study's description, authors and license (Psych-DS),
+            study_description=sset.manifest.study.description or "",
+            study_authors=json.dumps(sset.manifest.study.authors, ensure_ascii=False),
+            study_license=sset.manifest.study.license or "",
+            # each item's language and each language's files (sha256), for the export's rows and codebook,
+            item_languages=json.dumps({it.item: it.language for it in sset.manifest.items}),
+            languages=json.dumps(set_languages(sset.manifest), ensure_ascii=False),
+            # and each list's language (a participant's language is their list's)
+            list_languages=json.dumps(self.languages),
         )
 
     def import_files(self, paths: Iterable[Path]) -> dict[str, Any]:
@@ -110,35 +128,39 @@ class Importer:
     def _fail(self, path: Path, pid: str, why: str) -> JsPsychImportError:
         return JsPsychImportError(f"{path}: participant {pid}: {why}")
 
-    def _check(self, path: Path, pid: str, first: dict[str, Any]) -> str:
+    def _check(self, path: Path, pid: str, first: dict[str, Any]) -> tuple[str, Instruments]:
+        """The run's list, and the instruments of its language."""
         if first.get("set_sha256") != self.sset.set_sha256:
             raise self._fail(path, pid, "the experiment was written from another stimulus set; give that set")
-        if first.get("instruments_sha256") != self.instruments_sha256:
-            raise self._fail(
-                path, pid, "the experiment was written with other instruments; give --instruments that file"
-            )
         list_id = str(first.get("list_id"))
         if list_id not in self.sset.lists:
             raise self._fail(path, pid, f"list {list_id!r} is not in the set's lists.csv")
-        return list_id
+        lang = self.languages[list_id]
+        if first.get("language", lang) != lang:  # (records written before the experiment named it: the list's)
+            raise self._fail(path, pid, f"shown in {first.get('language')!r}, but list {list_id} is in {lang!r}")
+        if first.get("instruments_sha256") != self.instruments_sha256[lang]:
+            raise self._fail(
+                path, pid, "the experiment was written with other instruments; give --instruments that file"
+            )
+        return list_id, self.by_language[lang]
 
-    def _layout(self, seed: int, index: int, attention: list[int], task: str) -> dict[str, Any]:
-        # as core.study.flow.Study.layout: the seeded draw plus the IST sentences of the task
-        lay = self.ins.layout(seed, index, attention)
-        own = self.sset.ist_sentences(task)
-        ment, mech = (
-            (own.mentalistic, own.mechanistic) if own else (self.ins.ist["mentalistic"], self.ins.ist["mechanistic"])
-        )
+    def _layout(
+        self, ins: Instruments, seed: int, index: int, attention: list[int], task: str, language: str
+    ) -> dict[str, Any]:
+        # as core.study.flow.Study.layout: the seeded draw plus the IST sentences of the task (in the list's language)
+        lay = ins.layout(seed, index, attention)
+        own = self.sset.ist_sentences(task, language)
+        ment, mech = (own.mentalistic, own.mechanistic) if own else (ins.ist["mentalistic"], ins.ist["mechanistic"])
         left, right = (ment, mech) if lay["side"] == "mentalistic_left" else (mech, ment)
         return lay | {"ist_left": left, "ist_right": right}
 
     def import_run(self, path: Path, pid: str, records: list[dict[str, Any]]) -> dict[str, Any]:
         """One participant's records into the database, in one transaction."""
         first = records[0]
-        list_id = self._check(path, pid, first)
+        list_id, ins = self._check(path, pid, first)
         seed, attention = int(first["seed"]), list(first["attention"])
         order = [it.to_dict() for it in self.sset.lists[list_id]]
-        if attention != self.ins.attention_positions(seed, len(order)):
+        if attention != ins.attention_positions(seed, len(order)):
             raise self._fail(path, pid, "its attention positions are not the seed's; the data were changed")
         run = _Run(pid, _time(first.get("started_at")) or dt.datetime.now(dt.UTC).replace(tzinfo=None))
         run.event(run.started, "assigned", list_id=list_id, seed=seed, by=f"jspsych:{first.get('assigned_by')}",
@@ -146,7 +168,7 @@ class Importer:
         person = Person((pid, list_id, seed, "consent", 0, "active", run.started, None), order, attention)
         items = sorted((r for r in records if r.get("mentalist") == "item"), key=lambda r: int(r["index"]))
         for n, r in enumerate(items):
-            self._item(path, run, person, list_id, n, r)
+            self._item(ins, path, run, person, list_id, n, r)
         kind = {r.get("mentalist"): r for r in records if r.get("mentalist") in ("consent", "debrief")}
         columns = self._stage(run, kind.get("consent"), kind.get("debrief"), len(items), len(order))
         last = max([run.started] + [run.at(r) for r in records])
@@ -155,7 +177,9 @@ class Importer:
         return {"participant": pid, "file": str(path), "list_id": list_id, "items": len(items),
                 "status": columns["status"]}  # fmt: skip
 
-    def _item(self, path: Path, run: _Run, person: Person, list_id: str, n: int, r: dict[str, Any]) -> None:
+    def _item(
+        self, ins: Instruments, path: Path, run: _Run, person: Person, list_id: str, n: int, r: dict[str, Any]
+    ) -> None:
         """One item's record, checked against the list and the seed, scored by the server's own rules."""
         pid, order, seed = run.pid, person.order, person.seed
         index = int(r["index"])
@@ -165,7 +189,7 @@ class Importer:
         got = {k: r.get(k) for k in ("position", "task", "condition", "view", "item")}
         if str(r.get("list_id")) != list_id or got != {k: expect[k] for k in got}:
             raise self._fail(path, pid, f"item {index} is not the list's row at that index: {got}")
-        layout = self._layout(seed, index, person.attention, expect["task"])
+        layout = self._layout(ins, seed, index, person.attention, expect["task"], self.languages[list_id])
         shown = r.get("layout") or {}
         mine = [{"id": row["id"], "reversed": bool(row.get("reversed"))} for row in layout["rows"]]
         theirs = [{"id": row.get("id"), "reversed": bool(row.get("reversed"))} for row in shown.get("rows", [])]
@@ -177,7 +201,7 @@ class Importer:
         answer = {"video": r.get("video") or {}, "measures_ms": r.get("rt_ms")}
         answer |= {k: r.get(k) for k in ("ist", "godspeed", "why")}
         try:
-            rows = measure_rows(self.ins, person, index, (shown_at, layout), answer, submitted_at)
+            rows = measure_rows(ins, person, index, (shown_at, layout), answer, submitted_at)
         except (InvalidAnswer, KeyError, TypeError) as exc:
             raise self._fail(path, pid, f"item {index}: {exc}") from None
         run.presentations.append(

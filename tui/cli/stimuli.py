@@ -133,17 +133,20 @@ def jspsych(set_dir: Path, out: Path, instruments: Path | None, jatos: bool, lay
     from importlib import resources
 
     from core.study.instruments import load_instruments
-    from core.study.jspsych import write_experiment
+    from core.study.jspsych import list_languages, write_experiment
     from core.study.stimulus_set import load_stimulus_set
+    from web.catalogue import catalogue
 
     # `make jspsych` installs the pinned runtime into the virtual environment (.venv/jspsych).
     runtime = Path(os.environ.get("MENTALIST_JSPSYCH") or Path(sys.prefix) / "jspsych" / "node_modules")
     template = Path(str(resources.files("web") / "jspsych"))
-    # A set, instruments or runtime that cannot be used is a usage error (tui.cli's root).
+    # A set, instruments, catalogue or runtime that cannot be used is a usage error (tui.cli's root).
+    sset = load_stimulus_set(set_dir)
     summary = write_experiment(
-        load_stimulus_set(set_dir),
+        sset,
         load_instruments(instruments),
         out,
+        ui={lang: catalogue(lang) for lang in set(list_languages(sset).values())},  # each list's page words
         template=template,
         runtime=runtime,
         count=layouts,

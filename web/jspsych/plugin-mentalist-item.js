@@ -1,7 +1,9 @@
 // One item of a mentalist study as one jsPsych trial: the video (no controls, no seeking, played to
 // the end, the subtitles as a <track>), then the measures (the IST slider, the Godspeed rows with any
 // attention check among them, the why-question). It writes one record per item, with the fields of
-// the export's codebook and the answer as the study server takes it (docs/study.md).
+// the export's codebook and the answer as the study server takes it (docs/study.md). Its words are
+// the list's language's page catalogue (the ui parameter: web/locales/<code>.toml's [ui]); the
+// controls are named and described for screen readers as on the study server's pages.
 "use strict";
 var jsPsychMentalistItem = (function (jspsych) {
   const T = jspsych.ParameterType;
@@ -16,7 +18,9 @@ var jsPsychMentalistItem = (function (jspsych) {
       why: { type: T.OBJECT, default: undefined }, // prompt, max_chars
       title: { type: T.STRING, default: "" },
       progress: { type: T.STRING, default: "" },
-      video_failed: { type: T.STRING, default: "The video could not be loaded." },
+      video_failed: { type: T.STRING, default: "" }, // the instruments' pages.video_failed
+      ui: { type: T.OBJECT, default: undefined }, // the language's page catalogue
+      lang: { type: T.STRING, default: "" }, // its code (the subtitles' srclang)
     },
     data: {
       position: { type: T.INT },
@@ -37,6 +41,11 @@ var jsPsychMentalistItem = (function (jspsych) {
     return node;
   }
 
+  // A catalogue's text with its {name} fields filled in.
+  function text(ui, key, vars) {
+    return String(ui[key]).replace(/\{(\w+)\}/g, (m, name) => (vars && name in vars ? String(vars[name]) : m));
+  }
+
   class MentalistItemPlugin {
     constructor(jsPsych) {
       this.jsPsych = jsPsych;
@@ -44,6 +53,7 @@ var jsPsychMentalistItem = (function (jspsych) {
 
     trial(display, trial) {
       const it = trial.item;
+      const t = (key, vars) => text(trial.ui, key, vars);
       const shownAt = new Date().toISOString();
       const t0 = performance.now();
       const events = [];
@@ -71,29 +81,33 @@ var jsPsychMentalistItem = (function (jspsych) {
           events,
         });
       };
-      const video = el("video", { id: "video", preload: "auto", playsinline: true, disablepictureinpicture: true, src: it.video });
-      if (it.subtitles) video.append(el("track", { kind: "subtitles", src: it.subtitles, srclang: "en", label: "Subtitles", default: true }));
+      const video = el("video", { id: "video", preload: "auto", playsinline: true, disablepictureinpicture: true, src: it.video,
+                                  "aria-label": t("video_label") });
+      if (it.subtitles) video.append(el("track", { kind: "subtitles", src: it.subtitles, srclang: trial.lang, label: t("subtitles"), default: true }));
       let watched = 0;
       video.addEventListener("timeupdate", () => { if (!video.seeking) watched = Math.max(watched, video.currentTime); });
       video.addEventListener("seeking", () => {
         if (video.currentTime > watched + 0.3) { video.currentTime = watched; events.push({ kind: "seek_blocked", at: new Date().toISOString() }); }
       });
-      const play = el("button", { id: "play", onclick: () => { video.play(); play.disabled = true; } }, "Play the video");
-      const status = el("p", { id: "status" });
-      const measures = el("div", { id: "measures", hidden: true });
-      display.replaceChildren(el("main", {}, el("h1", {}, trial.title), el("p", { class: "muted", id: "progress" }, trial.progress),
-                                  video, status, play, measures));
+      const play = el("button", { id: "play", class: "jspsych-btn", onclick: () => { video.play(); play.disabled = true; } }, t("play"));
+      const status = el("p", { id: "status", role: "status" });
+      const measures = el("section", { id: "measures", hidden: true, "aria-labelledby": "measures-heading" });
+      display.replaceChildren(el("main", {}, el("h1", { id: "heading", tabindex: "-1" }, trial.title),
+                                  el("p", { class: "muted", id: "progress" }, trial.progress), video, status, play, measures));
+      display.querySelector("#heading").focus();
       video.addEventListener("error", () => {
         const detail = (video.error ? "code " + video.error.code + " " + (video.error.message || "") : "unknown").slice(0, 500);
         events.push({ kind: "video_error", at: new Date().toISOString(), detail });
         status.replaceChildren(el("span", { class: "error" }, trial.video_failed + " "));
-        status.append(el("button", { id: "retry", onclick: () => {
+        status.append(el("button", { id: "retry", class: "jspsych-btn", onclick: () => {
           attempts++; events.push({ kind: "video_retry", at: new Date().toISOString() });
-          video.load(); play.disabled = false; status.textContent = "";
-        } }, "Try again"));
+          video.load(); play.disabled = false; status.textContent = ""; play.focus();
+        } }, t("retry")));
         if (attempts >= 3) {
-          status.append(el("button", { id: "skip", onclick: () => finish({ video: { status: "failed", error: detail, attempts } }) }, "Continue"));
+          status.append(el("button", { id: "skip", class: "jspsych-btn",
+                                       onclick: () => finish({ video: { status: "failed", error: detail, attempts } }) }, t("skip")));
         }
+        document.getElementById("retry").focus();
       });
       video.addEventListener("ended", () => {
         play.hidden = true;
@@ -102,20 +116,38 @@ var jsPsychMentalistItem = (function (jspsych) {
     }
 
     measures(trial, box, videoReport, finish) {
+      const t = (key, vars) => text(trial.ui, key, vars);
       const shownAt = performance.now();
       const rows = trial.layout.rows;
       let firstMove = null;
-      const slider = el("input", { type: "range", id: "ist", min: trial.ist.min, max: trial.ist.max, value: trial.ist.start, step: 1 });
+      const { min, max } = trial.ist;
+      const mid = (min + max) / 2;
+      const sliderText = (v) => t("slider_value", { value: v, max }) + ", "
+        + (v === mid ? t("slider_middle") : v < mid ? t("slider_left") : t("slider_right"));
+      const slider = el("input", {
+        type: "range", id: "ist", min, max, value: trial.ist.start, step: 1,
+        "aria-labelledby": "ist-prompt", "aria-describedby": "ist-ends", "aria-valuetext": sliderText(trial.ist.start),
+      });
+      const points = trial.godspeed.points;
       const gsRows = rows.map((row, i) => {
+        // One radio group per row: named by its two poles; each circle by its place and, at the ends, its pole.
+        const name = row.right ? t("row_label", { left: row.left, right: row.right, points }) : row.left;
         const cells = [];
-        for (let k = 1; k <= trial.godspeed.points; k++) {
-          cells.push(el("td", {}, el("input", { type: "radio", name: "gs" + i, value: k, "aria-label": row.left + " " + k, onchange: check })));
+        for (let k = 1; k <= points; k++) {
+          const word = k === 1 && row.right ? row.left : k === points && row.right ? row.right : null;
+          const label = word ? t("point_pole", { k, points, word }) : t("point", { k, points });
+          cells.push(el("td", { class: "c" }, el("input", { type: "radio", name: "gs" + i, value: k, "aria-label": label, onchange: check })));
         }
-        return el("tr", {}, el("td", { class: "l" }, row.left), ...cells, el("td", { class: "r" }, row.right));
+        return el("tr", { role: "radiogroup", "aria-label": name, class: row.right ? null : "one", style: "--points: " + points },
+          el("td", { class: "l", "aria-hidden": "true" }, row.left), ...cells, el("td", { class: "r", "aria-hidden": "true" }, row.right));
       });
       const why = el("textarea", { id: "why", maxlength: trial.why.max_chars, oninput: check });
-      const submit = el("button", { id: "submit", disabled: true }, "Next");
-      slider.addEventListener("input", () => { if (firstMove === null) firstMove = Math.round(performance.now() - shownAt); check(); });
+      const submit = el("button", { id: "submit", class: "jspsych-btn", disabled: true }, t("next"));
+      slider.addEventListener("input", () => {
+        if (firstMove === null) firstMove = Math.round(performance.now() - shownAt);
+        slider.setAttribute("aria-valuetext", sliderText(Number(slider.value)));
+        check();
+      });
       function marks() {
         return rows.map((_, i) => { const c = box.querySelector("input[name=gs" + i + "]:checked"); return c ? Number(c.value) : null; });
       }
@@ -132,17 +164,21 @@ var jsPsychMentalistItem = (function (jspsych) {
           measures_ms: Math.round(performance.now() - shownAt),
         });
       });
+      const [left, right] = [trial.layout.ist_left, trial.layout.ist_right];
       box.replaceChildren(
-        el("p", {}, trial.ist.prompt),
-        el("div", { class: "ist" }, el("div", { class: "left" }, trial.layout.ist_left), el("div", { class: "right" }, trial.layout.ist_right)),
+        el("h2", { id: "measures-heading", class: "sr-only", tabindex: "-1" }, t("measures")),
+        el("p", { id: "ist-prompt" }, trial.ist.prompt),
+        el("div", { class: "ist" }, el("div", { class: "left", id: "ist-left" }, left), el("div", { class: "right", id: "ist-right" }, right)),
+        el("p", { id: "ist-ends", class: "sr-only" }, t("slider_ends", { left, right })),
         slider,
-        el("p", {}, trial.godspeed.prompt),
-        el("table", { class: "gs" }, el("tbody", {}, ...gsRows)),
-        el("p", {}, trial.why.prompt),
+        el("p", { id: "gs-prompt" }, trial.godspeed.prompt),
+        el("table", { class: "gs", role: "presentation" }, el("tbody", {}, ...gsRows)),
+        el("label", { for: "why", id: "why-prompt" }, trial.why.prompt),
         why,
         submit,
       );
       box.hidden = false;
+      box.querySelector("#measures-heading").focus();
     }
   }
   MentalistItemPlugin.info = info;

@@ -1,9 +1,15 @@
 """The small study as a jsPsych experiment, end to end: written by the command line, served by a static
-file server, one participant in headless Chromium on ``?list=1`` to the completion code, the data file
-downloaded, imported into SQLite with ``study import-jspsych``, and reported by ``study report --json``."""
+file server, one participant in headless Chromium on ``?list=1`` to the completion code (axe-core,
+WCAG 2.2 AA, on the consent, the first measures, the code and the declined page), the data file
+downloaded, imported into SQLite with ``study import-jspsych``, and reported by ``study report --json``.
+
+And the small study in Italian: a keyboard-only participant with axe on every page, the page in
+Italian with no English text of the pages or measures, the data imported with the Italian
+instruments and exported with their language."""
 
 from __future__ import annotations
 
+import csv
 import functools
 import json
 import re
@@ -16,12 +22,13 @@ from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import pytest
-from playwright.sync_api import Page, sync_playwright
+from playwright.sync_api import Browser, Page, sync_playwright
 from sqlalchemy import select
 
 from core.study.db import Database, Participant, Presentation, Response
-from core.study.instruments import load_instruments
+from core.study.instruments import instruments_path, load_instruments
 from core.study.stimulus_set import StimulusSet
+from tests.support.a11y import audit, take_path
 from tests.support.browser import CHROMIUM, CHROMIUM_ARGS
 
 pytestmark = pytest.mark.slow
@@ -69,9 +76,9 @@ def visible(page: Page) -> str:
     return page.inner_text("body")
 
 
-def rate_item(page: Page, explained: bool, index: int, total: int, checks: dict[str, int]) -> int:
-    """Watch the item's video to the end and answer its measures (an attention check as it asks); returns
-    the rows shown."""
+def rate_item(page: Page, explained: bool, index: int, total: int, checks: dict[str, int], axe: bool = False) -> int:
+    """Watch the item's video to the end and answer its measures (an attention check as it asks), with
+    ``axe`` auditing the item's pages; returns the rows shown."""
     page.wait_for_function(
         "(text) => document.getElementById('progress')?.textContent === text", arg=f"Video {index + 1} of {total}"
     )
@@ -84,6 +91,8 @@ def rate_item(page: Page, explained: bool, index: int, total: int, checks: dict[
     assert not CUES.search(page.eval_on_selector("#video", "v => v.src"))
     page.click("#play")
     page.wait_for_selector("#measures:not([hidden])", timeout=60_000)
+    if axe:
+        audit(page, f"measures {index}")
     ended, current, duration = page.evaluate(
         "() => { const v = document.getElementById('video'); return [v.ended, v.currentTime, v.duration]; }"
     )
@@ -139,14 +148,18 @@ def test_a_jspsych_participant_is_imported_and_reported(
             errors: list[str] = []
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.goto(f"{url}/?list=1&PROLIFIC_PID=jspsych1&STUDY_ID=s1&SESSION_ID=x1")
+            page.wait_for_selector("#agree")
+            assert page.evaluate("document.documentElement.lang") == "en"
+            audit(page, "consent")
             page.click("#agree")
             page.click("#continue")
-            rows = [rate_item(page, it.explained, i, len(items), checks) for i, it in enumerate(items)]
+            rows = [rate_item(page, it.explained, i, len(items), checks, axe=i == 0) for i, it in enumerate(items)]
             page.wait_for_selector("#comments")
             assert not CUES.search(visible(page))
             page.fill("#comments", "Thank you.")
-            page.click("#jspsych-survey-html-form-next")
+            page.click("#finish")
             code = page.inner_text("#code")
+            audit(page, "completion code")
             assert re.fullmatch(r"[0-9A-F]{8}", code)  # the small study gives no code: one per participant
             assert page.get_attribute("#redirect", "href") == f"https://app.prolific.com/submissions/complete?cc={code}"
             assert not CUES.search(visible(page))
@@ -161,6 +174,7 @@ def test_a_jspsych_participant_is_imported_and_reported(
             other.goto(f"{url}/?list=2&PROLIFIC_PID=jspsych2")
             other.click("#decline")
             other.wait_for_selector("#download")
+            audit(other, "declined")
             assert visible(other).count(ins.pages["declined"]) == 1 and other.locator("#code").count() == 0
             with other.expect_download() as got:
                 other.click("#download")
@@ -229,3 +243,69 @@ def test_a_jspsych_participant_is_imported_and_reported(
     assert counts["per_list"] == {"1": {"completed": 1}, "2": {"declined": 1}}
     assert p.attention_passed is not False  # answered as each check asked
     assert counts["analysed"] == {"participants": 1, "ratings": len(items)}
+
+
+@pytest.fixture(scope="module")
+def italian_set_dir() -> Path:
+    from tests.integration.study.test_study_italian import STUDY_IT
+    from tests.support.study_build import SEGMENT, built_set
+
+    return built_set(STUDY_IT, workers=2, segment_frames=SEGMENT)[0]
+
+
+def test_an_italian_keyboard_only_participant_sees_italian_pages_with_no_axe_violation(
+    browser: Browser, italian_set_dir: Path, static_server: tuple[str, Path], tmp_path: Path
+) -> None:
+    from core.study.export import export
+    from core.study.jspsych_import import Importer
+    from core.study.stimulus_set import load_stimulus_set
+    from tests.integration.study.test_study_italian import english_texts
+    from web.catalogue import catalogue
+
+    url, out = static_server
+    mentalist("stimuli", "jspsych", str(italian_set_dir), "--out", str(out))
+    assert '<html lang="it">' in (out / "index.html").read_text(encoding="utf-8")
+    # every word of the scripts is the study's: no English text of the catalogue in them, none in the study
+    scripts = "".join(
+        (out / name).read_text(encoding="utf-8") for name in ("experiment.js", "plugin-mentalist-item.js")
+    )
+    parts = {part.strip(" .,:;…") for v in catalogue("en").values() for part in re.split(r"\{\w+\}", v)}
+    own = [p for p in parts if len(p) > 3 and re.search(rf"(?<!\w){re.escape(p)}(?!\w)", scripts)]
+    assert not own, own
+    english = english_texts()
+    study_js = (out / "study.js").read_text(encoding="utf-8")
+    written = [t for t in english if re.search(rf"(?<!\w){re.escape(t)}(?!\w)", study_js)]
+    assert not written, written
+    context = browser.new_context(viewport={"width": 390, "height": 844}, device_scale_factor=3, accept_downloads=True)
+    try:
+        page = context.new_page()
+        page.set_default_timeout(90_000)  # a busy machine is slow, not wrong
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        texts = take_path(page, url, "jspsych-it")
+        assert page.evaluate("document.documentElement.lang") == "it"
+        with page.expect_download() as got:
+            page.click("#download")
+        got.value.save_as(tmp_path / "data.json")
+        assert not errors, errors
+    finally:
+        context.close()
+    shown = "\n".join(texts)
+    ui, ins = catalogue("it"), load_instruments(instruments_path(None, "it"))
+    for text in (ins.pages["title"], ins.pages["consent_agree"], ins.godspeed_prompt, ui["code"], ui["download"]):
+        assert text in shown, text
+    on_screen = [t for t in english if re.search(rf"(?<!\w){re.escape(t)}(?!\w)", shown)]
+    assert not on_screen, on_screen
+    # the data, imported with the Italian instruments (beside the default ones), exported as Italian
+    db_url = f"sqlite:///{tmp_path / 'study.db'}"
+    db = Database(db_url)
+    try:
+        done = Importer(load_stimulus_set(italian_set_dir), load_instruments(), db).import_files(
+            [tmp_path / "data.json"]
+        )
+    finally:
+        db.close()
+    assert [r["status"] for r in done["imported"]] == ["completed"]
+    export(db_url, tmp_path / "export")
+    with open(tmp_path / "export" / "responses.csv", newline="", encoding="utf-8") as f:
+        assert {row["language"] for row in csv.DictReader(f)} == {"it"}
