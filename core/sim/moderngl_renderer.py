@@ -268,6 +268,12 @@ _FULLSCREEN_VS = """
 in vec2 in_pos;
 void main() { gl_Position = vec4(in_pos, 0.0, 1.0); }
 """
+_COPY_FS = """
+#version 330
+uniform sampler2D frame;
+out vec4 color;
+void main() { color = texelFetch(frame, ivec2(gl_FragCoord.xy), 0); }
+"""
 _PROBE_FS = """
 #version 330
 out vec4 color;
@@ -597,37 +603,114 @@ class Scene:
     def render(self, view: np.ndarray, proj: np.ndarray, width: int, height: int) -> np.ndarray:
         """The RGB image (height x width x 3, uint8, row 0 at the top) through ``view`` and ``proj``
         (4x4, row-major)."""
+        with self.ctx:
+            self._scene_pass(view, proj, width, height)
+            if not FXAA:
+                data = self._target(width, height)[0].read(components=4, alignment=1)
+                return np.frombuffer(data, dtype=np.uint8).reshape(height, width, 4)[::-1, :, :3].copy()
+            self._edge_pass(width, height)
+            self._fxaa_pass()
+            return self._read(width, height)
+
+    def _scene_pass(self, view: np.ndarray, proj: np.ndarray, width: int, height: int) -> None:
+        """The textured, lit scene into the colour texture of this size."""
         import moderngl
 
         ctx = self.ctx
-        with ctx:
-            scene, colour, out = self._target(width, height)
-            scene.use()
-            scene.clear(*SKY_RGB, 1.0, depth=1.0)
-            ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)  # back faces unseen, as the EGL plugin draws
-            ctx.depth_func = "<"
-            self._draw["mvp"].write(_mat(proj @ view))
-            self._lightmap.use(1)
-            for texture, vao in self._groups:
-                texture.use(0)
-                vao.render(moderngl.TRIANGLES)
-            if not FXAA:
-                data = scene.read(components=4, alignment=1)
-                return np.frombuffer(data, dtype=np.uint8).reshape(height, width, 4)[::-1, :, :3].copy()
-            out.use()
-            ctx.disable(moderngl.CULL_FACE)
-            colour.use(0)
-            for program in (self._edges, self._fxaa):
-                program["frame"].value = 0
-                program["height"].value = float(height)
-            self._fxaa["inv"].value = (1.0 / width, 1.0 / height)
-            ctx.depth_func = "1"  # the edge pass writes every pixel, and the mark: depth 1 at an edge, else 0
-            self._edges_quad.render(moderngl.TRIANGLES)
-            ctx.depth_func = "<"  # the quad's 0.5 passes where the mark is 1
-            self._screen.render(moderngl.TRIANGLES)
-            image = np.empty((height, width, 3), dtype=np.uint8)  # rows already top first (mirrored in the passes)
-            out.read_into(image, components=3, alignment=1)
+        scene = self._target(width, height)[0]
+        scene.use()
+        scene.clear(*SKY_RGB, 1.0, depth=1.0)
+        ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)  # back faces unseen, as the EGL plugin draws
+        ctx.depth_func = "<"
+        self._draw["mvp"].write(_mat(proj @ view))
+        self._lightmap.use(1)
+        for texture, vao in self._groups:
+            texture.use(0)
+            vao.render(moderngl.TRIANGLES)
+
+    def _edge_pass(self, width: int, height: int) -> None:
+        """Every pixel of the scene into the output, mirrored, and the edges marked in its depth buffer."""
+        import moderngl
+
+        ctx = self.ctx
+        _, colour, out = self._target(width, height)
+        out.use()
+        ctx.disable(moderngl.CULL_FACE)
+        ctx.enable(moderngl.DEPTH_TEST)
+        colour.use(0)
+        for program in (self._edges, self._fxaa):
+            program["frame"].value = 0
+            program["height"].value = float(height)
+        self._fxaa["inv"].value = (1.0 / width, 1.0 / height)
+        ctx.depth_func = "1"  # the edge pass writes every pixel, and the mark: depth 1 at an edge, else 0
+        self._edges_quad.render(moderngl.TRIANGLES)
+
+    def _fxaa_pass(self) -> None:
+        """The filter over the marked pixels (after :meth:`_edge_pass`, into the same output)."""
+        import moderngl
+
+        self.ctx.depth_func = "<"  # the quad's 0.5 passes where the mark is 1
+        self._screen.render(moderngl.TRIANGLES)
+
+    def _read(self, width: int, height: int) -> np.ndarray:
+        image = np.empty((height, width, 3), dtype=np.uint8)  # rows already top first (mirrored in the passes)
+        self._target(width, height)[2].read_into(image, components=3, alignment=1)
         return image
+
+    def pass_costs(self, view: np.ndarray, proj: np.ndarray, width: int, height: int, repeat: int = 20) -> dict:
+        """CPU milliseconds of each pass of a frame through ``view`` and ``proj`` (the mean of ``repeat``,
+        each pass finished before its clock stops; the process's CPU, llvmpipe's threads included), and
+        two floors of this driver: a clear with its read-back, and one full-screen pass of one texel
+        fetch a pixel. For the benchmark: where a frame's time goes, and how low it could go."""
+        import time
+
+        import moderngl
+
+        ctx = self.ctx
+        self.render(view, proj, width, height)  # compiles every shader variant first (outside `with ctx`: its own)
+        with ctx:
+            _, colour, out = self._target(width, height)
+            copy = self._program(_FULLSCREEN_VS, _COPY_FS)
+            quad = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype="f4")[None]
+            copy_quad = self._vao(copy, quad, "2f", "in_pos")
+
+            def clear_read() -> None:
+                out.use()
+                out.clear(*SKY_RGB, 1.0, depth=1.0)
+                self._read(width, height)
+
+            def one_fetch() -> None:
+                out.use()
+                ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+                colour.use(0)
+                copy_quad.render(moderngl.TRIANGLES)
+
+            steps = {
+                "clear + read-back (floor)": clear_read,
+                "full-screen pass, one texel fetch a pixel (floor)": one_fetch,
+                "scene pass (albedo x light map)": lambda: self._scene_pass(view, proj, width, height),
+                "edge pass (copy + edge mark)": lambda: self._edge_pass(width, height),
+                "FXAA pass (marked blocks only)": self._fxaa_pass,
+                "read-back RGB": lambda: self._read(width, height),
+            }
+            spent = dict.fromkeys(steps, 0.0)
+            for _ in range(repeat):
+                for name, step in steps.items():
+                    ctx.finish()
+                    t0 = time.process_time()
+                    step()
+                    ctx.finish()
+                    spent[name] += time.process_time() - t0
+            for obj in (copy_quad, copy):
+                self._resources.remove(obj)
+                obj.release()
+        t0 = time.process_time()
+        for _ in range(repeat):
+            self.render(view, proj, width, height)
+        whole = time.process_time() - t0
+        costs = {name: 1000 * value / repeat for name, value in spent.items()}
+        costs["whole frame (render)"] = 1000 * whole / repeat
+        return costs
 
     def close(self) -> None:
         """Release this scene's GL objects (the context stays for the process's next scene)."""
