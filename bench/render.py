@@ -8,6 +8,10 @@ time, because other work shares the machine's cores and stretches the wall clock
   ``STRIDE``-th frame. Each renderer draws them in a child process of its own with one llvmpipe
   thread (``LP_NUM_THREADS=1``), as a build's render worker does; the start-up (the client, the
   bake, the first frame's shader compiles) is timed apart. Target: moderngl at least 10x the EGL plugin.
+  Every frame is drawn (each pose is nudged 1 mm, so none is the pose just drawn). Beside it, moderngl
+  over every frame of the task as the export asks for them, where a still robot's pose reuses the
+  image just drawn (drawn / asked, and CPU per asked frame), and the CPU of each of moderngl's passes
+  with two floors of llvmpipe (a clear with its read-back, one full-screen pass of one texel fetch).
 - *export of the 56 s task*, both views, 640x480, 10 fps, two workers, with moderngl (and with the
   EGL plugin beside it). Target: under 10 s on 2 cores.
 - *``studies/paper.toml`` from nothing*: ``mentalist stimuli build studies/paper.toml`` into an
@@ -52,8 +56,8 @@ def _recording(tmp: Path, quick: bool) -> Path:
     return src
 
 
-def _poses(src: Path) -> list[list[float]]:
-    """The front view's poses of the recording's first task, at the export's 10 fps, every STRIDE-th."""
+def _poses(src: Path, stride: int = STRIDE) -> list[list[float]]:
+    """The front view's poses of the recording's first task, at the export's 10 fps, every ``stride``-th."""
     from core.stimuli.recorded import Recorded
     from core.stimuli.study import jobs
     from core.stimuli.tasks import find_tasks
@@ -61,11 +65,16 @@ def _poses(src: Path) -> list[list[float]]:
     rec = Recorded.read(src)
     task = find_tasks(rec.chat, rec.events, rec.end)[0]
     times = jobs.frame_times(min(task.end + 2.0, rec.end), 10, task.start)  # as the export's video of it
-    return [[float(v) for v in pose] for pose in rec.sample(times[::STRIDE])]
+    return [[float(v) for v in pose] for pose in rec.sample(times[::stride])]
 
 
-def _frames_child(renderer: str, poses: list[list[float]]) -> dict[str, float]:
-    """Draw ``poses`` with ``renderer`` in a child process; its start-up and per-frame CPU and wall times."""
+def _frames_child(renderer: str, poses: list[list[float]], nudge: bool = True) -> dict[str, float]:
+    """Draw ``poses`` with ``renderer`` in a child process; its start-up and per-frame CPU and wall times.
+
+    ``nudge``: each pose moved 1 mm first, so that no frame is the pose just drawn and every one is
+    drawn (the per-frame figure); without it the camera reuses the image of a pose it has just drawn
+    (the robot standing still), as a build does. ``drawn`` counts the frames drawn after the first.
+    """
     code = (
         "import json, sys, time\n"
         "from core.stimuli.render import FrontCamera\n"
@@ -76,49 +85,95 @@ def _frames_child(renderer: str, poses: list[list[float]]) -> dict[str, float]:
         "cam.render(*req['poses'][0])\n"
         "c1, t1 = time.process_time(), time.perf_counter()\n"
         "for pose in req['poses'][1:]:\n"
-        "    cam.render(pose[0] + 1e-3, pose[1], pose[2])\n"  # never the pose just drawn: every frame is drawn
+        "    cam.render(pose[0] + req['nudge'], pose[1], pose[2])\n"
         "c2, t2 = time.process_time(), time.perf_counter()\n"
         "print('RESULT', json.dumps({'renderer': cam.renderer, 'start_cpu': c1 - c0, 'start_wall': t1 - t0,"
-        " 'cpu': c2 - c1, 'wall': t2 - t1, 'frames': len(req['poses']) - 1}))\n"
+        " 'cpu': c2 - c1, 'wall': t2 - t1, 'frames': len(req['poses']) - 1, 'drawn': cam.rendered - 1}))\n"
     )
+    request = {"renderer": renderer, "size": list(SIZE), "poses": poses, "nudge": 1e-3 if nudge else 0.0}
+    return _child(code, request, renderer)
+
+
+def _child(code: str, request: dict, what: str) -> dict:
+    """Run ``code`` in a child process with one llvmpipe thread, ``request`` on its stdin; its RESULT line."""
     from core.paths import source_root
 
     env = {**os.environ, "LP_NUM_THREADS": "1", "PYTHONPATH": str(source_root())}
-    request = json.dumps({"renderer": renderer, "size": list(SIZE), "poses": poses})
     done = subprocess.run(
-        [sys.executable, "-c", code], input=request, capture_output=True, text=True, env=env, timeout=900
+        [sys.executable, "-c", code], input=json.dumps(request), capture_output=True, text=True, env=env, timeout=900
     )
     line = next((ln for ln in done.stdout.splitlines() if ln.startswith("RESULT ")), None)
     if line is None:
-        raise RuntimeError(f"the {renderer} frames failed: {done.stderr[-400:]}")
+        raise RuntimeError(f"the {what} frames failed: {done.stderr[-400:]}")
     return json.loads(line[len("RESULT ") :])
 
 
-def front_frames(poses: list[list[float]]) -> list[Figure]:
-    """Frames per CPU-second of each renderer over the same poses, and moderngl's ratio to the EGL plugin's."""
+def pass_costs(pose: list[float]) -> list[Figure]:
+    """CPU ms of each pass of one moderngl frame (640x480, one llvmpipe thread) and llvmpipe's floors."""
+    code = (
+        "import json, math, sys\n"
+        "import numpy as np\n"
+        "from core.sim import moderngl_renderer as gl\n"
+        "from core.sim.simulator import CAMERA_HFOV, CAMERA_OFFSET\n"
+        "from core.world import load_world\n"
+        "req = json.load(sys.stdin)\n"
+        "(w, h), (x, y, yaw) = req['size'], req['pose']\n"
+        "c, s = math.cos(yaw), math.sin(yaw)\n"
+        "eye = np.array([x + c * CAMERA_OFFSET[0] - s * CAMERA_OFFSET[1],"
+        " y + s * CAMERA_OFFSET[0] + c * CAMERA_OFFSET[1], CAMERA_OFFSET[2]])\n"
+        "view = gl.look_at(eye, eye + np.array([c, s, 0.0]), np.array([0.0, 0.0, 1.0]))\n"
+        "vfov = 2 * math.degrees(math.atan(math.tan(CAMERA_HFOV / 2) * h / w))\n"
+        "scene = gl.Scene(load_world('small_house'))\n"
+        "costs = scene.pass_costs(view, gl.perspective(vfov, w / h, 0.02, 30.0), w, h, req['repeat'])\n"
+        "print('RESULT', json.dumps(costs))\n"
+    )
+    costs = _child(code, {"size": list(SIZE), "pose": pose, "repeat": 30}, "moderngl pass")
+    what = f"{SIZE[0]}x{SIZE[1]}, one llvmpipe thread, CPU"
+    return [figure(GROUP, f"moderngl {name} ({what})", ms, "ms") for name, ms in costs.items()]
+
+
+def front_frames(poses: list[list[float]], every: list[list[float]]) -> list[Figure]:
+    """Frames per CPU-second of each renderer over the same poses, every one drawn, and moderngl's ratio to
+    the EGL plugin's; then moderngl over ``every`` frame of the task as the export asks for them, the image of
+    a pose just drawn reused (the robot standing still): drawn / asked, and CPU per asked frame."""
     figures, rate = [], {}
     for renderer in RENDERERS:
         got = _frames_child(renderer, poses)
         if got["renderer"] != renderer:
             continue  # it fell back here: no figure under its name
-        rate[renderer] = got["frames"] / got["cpu"]
+        rate[renderer] = got["drawn"] / got["cpu"]
         what = f"{renderer} {SIZE[0]}x{SIZE[1]}"
         figures += [
             figure(GROUP, f"front frames per CPU-second ({what})", rate[renderer], "fps/cpu"),
-            figure(GROUP, f"front frames per wall-second ({what})", got["frames"] / got["wall"], "fps"),
+            figure(GROUP, f"front frames per wall-second ({what})", got["drawn"] / got["wall"], "fps"),
             figure(GROUP, f"start-up CPU, first frame included ({renderer})", got["start_cpu"], "s"),
         ]
     if "moderngl" in rate and "pybullet-egl" in rate:
         ratio = rate["moderngl"] / rate["pybullet-egl"]
-        figures.append(
+        figures += [
             figure(
                 GROUP,
-                f"front frames per CPU-second, moderngl / pybullet-egl ({len(poses)} frames)",
+                f"front frames per CPU-second, moderngl / pybullet-egl ({len(poses)} frames, every one drawn)",
                 ratio,
                 "x",
                 ">= 10",
-            )
-        )
+            ),
+            figure(GROUP, "CPU a frame for 10x the EGL plugin (moderngl's budget)", 100 / rate["pybullet-egl"], "ms"),
+        ]
+    got = _frames_child("moderngl", every, nudge=False)
+    if got["renderer"] == "moderngl":
+        asked = got["frames"]
+        figures += [
+            figure(
+                GROUP, f"front frames of the task drawn / asked (moderngl, {asked} asked)", got["drawn"] / asked, ""
+            ),
+            figure(
+                GROUP,
+                "front frames asked per CPU-second, a still pose reused (moderngl)",
+                asked / got["cpu"],
+                "fps/cpu",
+            ),
+        ]
     return figures
 
 
@@ -172,7 +227,9 @@ def bench_render(quick: bool = False) -> list[Figure]:
     with tempfile.TemporaryDirectory(prefix="mentalist-bench-render-") as name:
         tmp = Path(name)
         src = _recording(tmp, quick)
-        figures = front_frames(_poses(src))
+        poses = _poses(src)
+        figures = front_frames(poses, _poses(src, 1))
+        figures += pass_costs(poses[len(poses) // 2])
         figures += export_task(src, tmp, "moderngl", "" if quick else "< 10")
         if not quick:
             figures += export_task(src, tmp, "pybullet-egl")
