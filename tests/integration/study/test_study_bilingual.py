@@ -21,6 +21,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+from playwright.sync_api import Browser
 
 from core.formats.responses import PARTICIPANTS, RESPONSES, ParticipantRow, ResponseRow, read_rows
 from core.formats.stimulus_set import LISTS, TRANSCRIPT, read_lists, read_manifest
@@ -102,7 +103,16 @@ def test_the_italian_items_show_the_users_lines_in_italian_and_the_english_ones_
     assert "USER: Go to the kitchen table" in (built / "table" / "en" / "intentional" / "subtitles.srt").read_text()
 
 
-def test_the_server_puts_bots_on_both_languages_and_each_sees_its_lists_language(built: Path, tmp_path: Path) -> None:
+def _list_of(url: str, token: str) -> str:
+    """The list the server gave the participant of ``token`` (the researcher's API)."""
+    pid = httpx.get(f"{url}/api/p/{token}/state").json()["participant"]
+    detail = httpx.get(f"{url}/researcher/api/participants/{pid}", headers={"Authorization": f"Bearer {TOKEN}"})
+    return str(detail.json()["list_id"])
+
+
+def test_the_server_puts_bots_on_both_languages_and_each_sees_its_lists_language(
+    built: Path, tmp_path: Path, browser: Browser
+) -> None:
     db_url = f"sqlite:///{tmp_path / 'study.db'}"
     rows = read_lists(built / LISTS)
     list_language = {str(r.list_id): r.language for r in rows}
@@ -118,16 +128,29 @@ def test_the_server_puts_bots_on_both_languages_and_each_sees_its_lists_language
         seen = []
         for _ in range(2):  # the next two arrivals: one per language again
             started = httpx.post(server.url + "/api/sessions", json={}).json()
-            pid = started["state"]["participant"]
-            detail = httpx.get(
-                f"{server.url}/researcher/api/participants/{pid}", headers={"Authorization": f"Bearer {TOKEN}"}
-            ).json()
-            language = list_language[str(detail["list_id"])]
+            language = list_language[_list_of(server.url, started["token"])]
             assert started["state"]["lang"] == language
             consent = (italian_consent if language == "it" else english_consent)["pages"]["consent"]
             assert started["state"]["text"].strip() == consent.strip()
             seen.append(language)
         assert sorted(seen) == ["en", "it"]
+        shown = []
+        for k in range(2):  # two participants in Chromium, each asking for English in the URL: not theirs to choose
+            context = browser.new_context()
+            try:
+                page = context.new_page()
+                page.goto(f"{server.url}/?PROLIFIC_PID=bi-{k}&lang=en")
+                agree = page.locator("#agree")
+                agree.wait_for(timeout=30_000)
+                token = page.evaluate(f"localStorage.getItem('mentalist-token:bi-{k}')")
+                language = list_language[_list_of(server.url, token)]
+                instruments = italian_consent if language == "it" else english_consent
+                assert page.evaluate("document.documentElement.lang") == language
+                assert agree.inner_text().strip() == instruments["pages"]["consent_agree"].strip()
+                shown.append(language)
+            finally:
+                context.close()
+        assert sorted(shown) == ["en", "it"]
         # the participant cannot choose: the start takes no language
         assert httpx.post(server.url + "/api/sessions", json={"lang": "it"}).status_code == 422
 
@@ -144,7 +167,7 @@ def test_the_server_puts_bots_on_both_languages_and_each_sees_its_lists_language
 
     report = mentalist_json("study", "report", "--db", db_url, "--out", str(tmp_path / "report"))
     per = report["counts"]["per_language"]
-    assert {k: v["participants"] for k, v in per.items()} == {"en": 3, "it": 3}
+    assert {k: v["participants"] for k, v in per.items()} == {"en": 4, "it": 4}
     assert {k: v["by_status"].get("completed", 0) for k, v in per.items()} == {"en": 2, "it": 2}
     assert set(report["models_by_language"]) == {"en", "it"}
     assert "The frame effect in it" in (tmp_path / "report" / "report.md").read_text(encoding="utf-8")
