@@ -244,11 +244,6 @@ def summary(report: dict[str, Any]) -> list[str]:
             "languages: "
             + ", ".join(f"{k} {v['participants']} ({v['analysed']} analysed)" for k, v in c["per_language"].items())
         )
-    for lang, lm in report.get("models_by_language", {}).items():
-        if lm.get("error"):
-            lines.append(f"  {lang}: {lm['error']}")
-        for t in analysis.frame_terms(lm.get("terms", [])):
-            lines.append(f"  {lang}: {t['term']:<24} {t['estimate']:+7.2f}  p = {t['p']:.3g}")
     if "provenance" in report:
         pv = report["provenance"]
         lines.append(f"design: {pv['status']}" + "".join(f"; freeze {f['sha256']}" for f in pv["freezes"]))
@@ -270,6 +265,13 @@ def summary(report: dict[str, Any]) -> list[str]:
                 + (f"  d = {d['d']:+.2f} [{d['ci_low']:+.2f}, {d['ci_high']:+.2f}]" if d else "")
                 + f"  TOST p = {eq['p']:.3g} ({'equivalent' if eq['equivalent'] else 'not shown equivalent'})"
             )
+    for lang, lm in report.get("models_by_language", {}).items():  # the frame effect within each language
+        if lm.get("error"):
+            lines.append(f"model within {lang}: {lm['error']}")
+        for t in analysis.frame_terms(lm.get("terms", [])):
+            estimate = "–" if t["estimate"] is None else f"{t['estimate']:+7.2f}"
+            p = "–" if t["p"] is None else f"{t['p']:.3g}"
+            lines.append(f"  within {lang}: {t['term']:<24} {estimate}  p = {p}")
     return lines
 
 
