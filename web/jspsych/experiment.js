@@ -80,7 +80,9 @@
   async function run() {
     const [listId, assignedBy] = await assign();
     if (listId === null) {
-      // a link with a list the set does not have: say so, in the set's language, and stop
+      // a link with a list the set does not have: say so, in the set's language, and stop (once there is a body:
+      // the scripts run in the head)
+      if (document.readyState === "loading") await new Promise((r) => document.addEventListener("DOMContentLoaded", r));
       useLanguage(S.language in S.languages ? S.language : Object.keys(S.languages)[0]);
       document.body.innerHTML = page('<p class="error" role="alert">' + esc(t("no_list")) + "</p>");
       focusHeading();

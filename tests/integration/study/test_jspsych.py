@@ -309,3 +309,34 @@ def test_an_italian_keyboard_only_participant_sees_italian_pages_with_no_axe_vio
     export(db_url, tmp_path / "export")
     with open(tmp_path / "export" / "responses.csv", newline="", encoding="utf-8") as f:
         assert {row["language"] for row in csv.DictReader(f)} == {"it"}
+
+
+def test_a_bilingual_set_shows_each_list_in_its_language(
+    browser: Browser, static_server: tuple[str, Path], tmp_path: Path
+) -> None:
+    """A set of English and Italian lists: each list's page in its language; an unknown list says so."""
+    from core.study.jspsych import list_languages
+    from core.study.stimulus_set import load_stimulus_set
+    from tests.support.study_build import bilingual
+    from web.catalogue import catalogue
+
+    set_dir = bilingual()[0]
+    url, out = static_server
+    mentalist("stimuli", "jspsych", str(set_dir), "--out", str(out))
+    languages = list_languages(load_stimulus_set(set_dir))
+    first = {lang: next(lid for lid, ll in languages.items() if ll == lang) for lang in ("en", "it")}
+    page = browser.new_page()
+    try:
+        page.set_default_timeout(90_000)
+        for lang, list_id in first.items():
+            page.goto(f"{url}/?list={list_id}")
+            page.wait_for_selector("#agree")
+            consent = load_instruments(instruments_path(None, lang)).pages["consent"]
+            assert page.evaluate("document.documentElement.lang") == lang
+            assert " ".join(consent.split()) in " ".join(page.inner_text("body").split())
+            assert page.inner_text("#decline") == catalogue(lang)["decline"]
+        page.goto(f"{url}/?list=no-such-list")
+        page.wait_for_selector("[role=alert]")
+        assert page.inner_text("[role=alert]") == catalogue("en")["no_list"]
+    finally:
+        page.close()
