@@ -23,6 +23,13 @@ CODEBOOK = "codebook.json"
 EVENTS = "events.jsonl"
 
 
+# One description for the column in both tables (a response's language is its participant's).
+LANGUAGE = (
+    "the language of the participant's list: the items' words, the pages and the measures they were shown "
+    "(the codebook's languages: each one's files)"
+)
+
+
 class _Row(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -42,11 +49,7 @@ class ResponseRow(_Row):
     condition: str = Field(description="bare (video only) or the frame of the explanation shown with it")
     view: str = Field(description="the video's view (plan, front)")
     item: str = Field(description="the item: <task>/<condition>, its folder in the stimulus set")
-    language: str = Field(
-        "en",
-        description="the language the item and its measures were shown in: the participant's list's "
-        "(the codebook's languages: files)",
-    )
+    language: str = Field("en", description=LANGUAGE)
     measure: str = Field(description="which measure the row holds (see measures)")
     value: str = Field(description="the measure's value (see measures)")
     detail: str = Field(
@@ -64,9 +67,7 @@ class ParticipantRow(_Row):
 
     participant: str = Field(description="the participant's id")
     list_id: str = Field(description="the list assigned (least-filled at arrival)")
-    language: str = Field(
-        "en", description="the language of that list: the pages, measures and words the participant was shown"
-    )
+    language: str = Field("en", description=LANGUAGE)
     status: str = Field(
         description="completed | active | dropped (no activity past the expiry) | declined (no consent)"
     )
