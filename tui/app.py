@@ -11,6 +11,7 @@ Textual messages.
 from __future__ import annotations
 
 import contextlib
+import gc
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -71,6 +72,7 @@ def app_session(config: AppConfig, backend: LanguageBackend | None = None) -> tu
         paused=config.paused,
         renderer=config.renderer,
         language=config.language,
+        probe_renderer=False,  # the camera pane starts hidden: its renderer is probed when first shown
     )
     return build_session(session_config, backend), out
 
@@ -112,6 +114,7 @@ class MentalistApp(App):
         Binding("ctrl+c", "quit", "Quit", show=False, priority=True),
     ]
     PLAN_HZ = 20  # the target is >= 15 redraws/s; timers jitter under load
+    GC_SETTLE_S = 0.5  # s after the first screen: the start-up's one collection, when the user reads it
     TABLE_HZ = 4
     CAMERA_HZ = 2
 
@@ -136,6 +139,7 @@ class MentalistApp(App):
         self._trail: list[tuple[float, float]] = []
         self._last_trail_t = -1.0
         self.utterances: list[dict] = []
+        self._settle_gc = False  # run_app held the garbage collector for the start-up: let it go after the first screen
 
     # ---- layout ---------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -159,6 +163,8 @@ class MentalistApp(App):
             self.set_interval(1 / self.CAMERA_HZ, self._guarded(self._refresh_camera)),
         ]
         self.query_one(ChatPane).query_one("#chat-input").focus()
+        if self._settle_gc:
+            self.call_after_refresh(lambda: self.set_timer(self.GC_SETTLE_S, _settle_gc))
 
     def _guarded(self, refresh: Callable[[], None]) -> Callable[[], None]:
         """A timer callback that stays quiet while the screen is being torn down."""
@@ -304,14 +310,36 @@ class MentalistApp(App):
         await self.session.stop()
 
 
+def _settle_gc() -> None:
+    """Let the collector go that ``mentalist run`` held for the start-up (tui.cli.app).
+
+    The imports and the session make ~190,000 long-lived objects; the collector walked them again
+    and again on the way to the first screen (~300 collections, 0.2-0.4 s of a launch on the 2-core
+    machine). After the first screen, one collection frees the start-up's garbage and what lives on
+    is frozen (:func:`gc.freeze`), so that later collections, while the user types, skip it.
+    """
+    gc.collect()
+    gc.freeze()
+    gc.enable()
+
+
 def run_app(config: AppConfig) -> int:
     """Open the app; returns the exit status."""
-    load_world(config.world)  # a bad world name fails here, before the screen is taken
-    session, recording = app_session(config)
-    app = MentalistApp(config, session, recording)
+    held = not gc.isenabled()
+    try:
+        load_world(config.world)  # a bad world name fails here, before the screen is taken
+        session, recording = app_session(config)
+        app = MentalistApp(config, session, recording)
+        app._settle_gc = held
+    except BaseException:
+        if held:
+            gc.enable()
+        raise
     try:
         app.run()
     finally:
+        if held and not gc.isenabled():  # the app ended before its first screen
+            gc.enable()
         session.core.close()
     if recording:
         print(f"recording: {recording}")

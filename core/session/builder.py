@@ -9,6 +9,7 @@ recording starts with the session or later (:func:`start_recording`).
 
 from __future__ import annotations
 
+import importlib.util
 import platform
 import time
 from dataclasses import dataclass
@@ -24,6 +25,8 @@ from core.recording.interfaces import SessionRecorder
 from core.session.cycle import SessionCore
 from core.session.policy import FramePolicy
 from core.session.session import Session
+from core.sim import renderer as render_choice
+from core.sim.renderer import RendererChoice
 from core.world import load_world
 
 FAST_TIMEOUT = 60.0  # s a model call may take in a fast scripted run
@@ -48,6 +51,11 @@ class SessionConfig:
     # prompt is waited for rather than answered by the rules.
     wait_for_model: bool = False
     renderer: str = "auto"  # the camera's: "auto" (EGL where it starts), "egl" or "tiny" (core.sim.renderer)
+    # False: moderngl (where "auto" means it and it is installed) is taken without its probe, which
+    # runs at the camera's first image instead (the app, whose camera pane starts hidden: the probe's
+    # GL context costs ~0.3 s and ~150 MB before the first screen otherwise). Where it then fails, the
+    # camera falls back to TinyRenderer, with the notice.
+    probe_renderer: bool = True
     # Added to the recording's metadata: a study's pseudonymous participant and assigned frame.
     metadata: tuple[tuple[str, str], ...] = ()
     # The robot's language (core.language.locale): another than English is said by the rules
@@ -81,7 +89,8 @@ def build_session(config: SessionConfig, backend: LanguageBackend | None = None)
     if config.wait_for_model:
         _wait_for_cold_prompts(backend)
     # The robot first: its camera's renderer (EGL may fall back to TinyRenderer) is in the metadata.
-    robot = Robot(world, RobotConfig(seed=config.seed, renderer=config.renderer))
+    renderer, unprobed = _camera_renderer(config)
+    robot = Robot(world, RobotConfig(seed=config.seed, renderer=renderer))
     recorder = None
     if config.record_to is not None:
         meta = recording_metadata(
@@ -104,11 +113,25 @@ def build_session(config: SessionConfig, backend: LanguageBackend | None = None)
         transcript=config.transcript,
         robot=robot,
     )
+    core.camera_unprobed = unprobed
     session = Session(core, realtime=config.realtime, speed=config.speed)
     session.paused = config.paused
     if config.wait_for_model:
         session.decision_timeout = session.narration_timeout = FAST_TIMEOUT + 5
     return session
+
+
+def _camera_renderer(config: SessionConfig) -> tuple[str | RendererChoice, bool]:
+    """The camera's renderer for the robot, and whether it is moderngl taken without its probe
+    (``config.probe_renderer`` False, moderngl wanted and installed): the session probes it at the
+    first image (:meth:`~core.session.cycle.SessionCore.camera_image`)."""
+    if config.probe_renderer:
+        return config.renderer, False
+    if render_choice.wanted(config.renderer) not in ("auto", "moderngl"):
+        return config.renderer, False
+    if importlib.util.find_spec("moderngl") is None:  # choose() says why at the start, as before
+        return config.renderer, False
+    return RendererChoice("moderngl"), True
 
 
 def build_core(

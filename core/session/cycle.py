@@ -27,6 +27,7 @@ from core.recording.jsonsafe import json_safe
 from core.session.events import NarrationRequest, SessionEvent, robot_line
 from core.session.policy import FramePolicy
 from core.session.state import bdi_event, belief_snapshot, percept, plan_preview
+from core.sim import renderer as render_choice
 from core.sim.simulator import SCAN_EVERY
 from core.world import World
 
@@ -81,6 +82,9 @@ class SessionCore:
         self._recorder_error_reported = False
         self.robot.navigator.subscribe(self._nav_events.append)
         self.closed = False
+        # The camera's renderer is moderngl taken unprobed (the builder's probe_renderer=False): checked
+        # at the first image.
+        self.camera_unprobed = False
         if recorder:
             cm = self.robot.costmap
             self._record(lambda r: r.occupancy_grid(0.0, cm.cost, cm.params.resolution, *cm.origin))
@@ -310,6 +314,23 @@ class SessionCore:
             request.situation, request.frame, request.snapshot, request.decision, self.narration_rng
         )
         return replace(utt, source="fallback")
+
+    def camera_image(self, width: int, height: int) -> Any:
+        """The front camera's RGB image (height x width x 3, uint8), rendered now.
+
+        A renderer taken unprobed is probed here, at the first image (once per process, see
+        :func:`core.sim.renderer.choose`); where it does not draw, the camera falls back to
+        TinyRenderer and a notice says why.
+        """
+        sim = self.robot.sim
+        if self.camera_unprobed:
+            self.camera_unprobed = False
+            choice = render_choice.choose(sim.renderer)
+            if choice.name != sim.renderer:
+                sim.renderer, sim.render_notice = choice.name, choice.notice
+                if choice.notice:
+                    self.notice(choice.notice)
+        return sim.camera_image(width, height)
 
     def pop_backend_notices(self) -> list[str]:
         """What the language backend reported (a model timed out, a server went away) since the last call."""

@@ -100,4 +100,4 @@ class SessionView:
 
     def camera_image(self, width: int, height: int) -> np.ndarray:
         """The front camera's RGB image (height x width x 3, uint8), rendered now."""
-        return self._core.robot.sim.camera_image(width, height)
+        return self._core.camera_image(width, height)

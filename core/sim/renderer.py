@@ -87,6 +87,12 @@ def plugin_path() -> str | None:
     return spec.origin if spec is not None and spec.origin else None
 
 
+def wanted(want: str) -> str:
+    """The renderer ``want`` stands for here ("auto" read through ``$MENTALIST_RENDERER``), before any probe;
+    ValueError for a name that is none of :data:`CHOICES`."""
+    return _wanted(want)
+
+
 def _wanted(want: str) -> str:
     from core.settings import settings
 

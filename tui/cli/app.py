@@ -5,6 +5,7 @@ The Textual apps are imported here only when a command opens one.
 
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 
 import rich_click as click
@@ -47,7 +48,12 @@ def run(
     language: str,
 ) -> int:
     """Open the app (the default when no command is given); a bad --llm is a usage error (tui.cli's root)."""
-    from tui.app import AppConfig, run_app
+    gc.disable()  # held for the start-up, from before the app's imports to its first screen (tui.app._settle_gc)
+    try:
+        from tui.app import AppConfig, run_app
+    except BaseException:
+        gc.enable()
+        raise
 
     config = AppConfig(
         world=world,
