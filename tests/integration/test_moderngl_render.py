@@ -107,6 +107,30 @@ def test_two_renders_of_a_pose_are_the_same_bytes_baked_afresh_or_from_the_file(
     assert len({img.tobytes() for img in images}) == 1
 
 
+def test_the_two_pass_fxaa_gives_the_one_pass_filter_s_bytes() -> None:
+    """The edge pass marks every pixel the filter would change, so filtering only the marked blocks gives
+    the bytes of the filter run over every pixel (the frame's look does not depend on the skipping)."""
+    import moderngl
+
+    scene = gl.Scene(load_world("bookstore"))
+    view = gl.look_at(np.array([0.5, 1.0, 0.2]), np.array([0.5, 0.0, 0.2]), np.array([0.0, 0.0, 1.0]))
+    proj = gl.perspective(45.0, 4 / 3, 0.02, 30.0)
+    try:
+        image = scene.render(view, proj, 160, 120)
+        with scene.ctx:
+            scene._scene_pass(view, proj, 160, 120)
+            scene._edge_pass(160, 120)
+            unfiltered = scene._read(160, 120)
+            scene.ctx.disable(moderngl.DEPTH_TEST)  # the filter over every pixel, as one pass
+            scene._fxaa_pass()
+            everywhere = scene._read(160, 120)
+    finally:
+        scene.close()
+    changed = (image != unfiltered).any(axis=2)
+    assert 0.005 < changed.mean() < 0.6  # the filter changes edge pixels (160x120: the textures hold many)
+    assert image.tobytes() == everywhere.tobytes()
+
+
 def test_the_camera_pane_draws_with_moderngl_and_sees_a_box_dropped_in() -> None:
     from core.sim.simulator import Simulator
 
