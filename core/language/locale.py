@@ -2,7 +2,8 @@
 
 A language is data: for a code other than English, ``prompts/phrasings.<code>.toml`` (the
 robot's lines), ``prompts/frames.<code>.toml`` (the audit's lexicons),
-``prompts/llm_narrator_<frame>.<code>.txt`` (the model prompts) and
+``prompts/llm_narrator_<frame>.<code>.txt`` and ``prompts/llm.<code>.toml`` (the model
+narrator's prompts, facts and leads) and
 ``instruments/default.<code>.toml`` (the measures and the pages' texts) and
 ``web/locales/<code>.toml`` (the pages' own words: buttons, labels). English is the files
 without a code (and ``web/locales/en.toml``).
@@ -59,6 +60,8 @@ def language_files(language: str) -> dict[str, Path]:
     for frame in FRAMES:
         name = suffixed(f"llm_narrator_{frame}.txt", language)
         names[f"prompts/{name}"] = ("prompts", name)
+    if language != DEFAULT:  # the model narrator's facts and leads (English has them in prompts/llm.toml)
+        names[f"prompts/{suffixed('llm.toml', language)}"] = ("prompts", suffixed("llm.toml", language))
     # The participant pages' own words (data of the web package, read as a file: nothing of it is imported).
     names[f"web/locales/{language}.toml"] = ("web", f"locales/{language}.toml")
     return {rel: _data(package, name) for rel, (package, name) in names.items()}
@@ -74,9 +77,7 @@ def check_language(language: object) -> str:
         raise LanguageError(f"{language!r} is not a language code Babel (CLDR) knows; e.g. en, it, de") from None
     missing = [rel for rel, path in language_files(language).items() if not path.is_file()]
     if missing:
-        raise LanguageError(
-            f"language {language!r} lacks {', '.join(missing)}; add them (docs/languages.md says how)"
-        )
+        raise LanguageError(f"language {language!r} lacks {', '.join(missing)}; add them (docs/languages.md says how)")
     return language
 
 

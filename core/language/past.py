@@ -199,19 +199,30 @@ _MOVING_NOW = re.compile(
 _STATUS = re.compile(r"[A-Za-z_]*(?:SUCC|ABOR|CANC|PREEMP|REJEC|EXECUT)[A-Za-z_]*")  # "statusSUCCEEDED" too
 
 
-def _named(text: str, name: str) -> bool:
-    return bool(name.strip()) and re.search(rf"(?<!\w){re.escape(name)}(?!\w)", text, re.IGNORECASE) is not None
+def _named(text: str, name: str, forms: Callable[[str], list[str]] | None = None) -> bool:
+    return bool(name.strip()) and any(
+        re.search(rf"(?<!\w){re.escape(f)}(?!\w)", text, re.IGNORECASE) is not None for f in (forms or _as_is)(name)
+    )
+
+
+def _as_is(name: str) -> list[str]:
+    return [name]
 
 
 def past_claim_problem(
-    text: str, snapshot: Snapshot, decision: Decision | None, fields: Mapping[str, str]
+    text: str,
+    snapshot: Snapshot,
+    decision: Decision | None,
+    fields: Mapping[str, str],
+    forms: Callable[[str], list[str]] | None = None,
 ) -> str | None:
     """Why a model's line about the past claims what the memory does not hold, or None.
 
     The line must name the episode's place (and every place, for "which places"), say the
     duration or the time it is asked about, name no place the memory has no episode of (the
     foil of a contrastive question aside), and claim no arrival at a place it never reached.
-    The numbers themselves are the audit's to check (each one an episode's).
+    The numbers themselves are the audit's to check (each one an episode's). ``forms``: the ways a
+    line in another language says a name ("la cassa", "cassa"); the English claims' words do not apply there.
     """
     said = _QUOTED.sub(" ", text)  # the user's words quoted back are not a claim
     q = decision.query if decision is not None else None
@@ -220,7 +231,7 @@ def past_claim_problem(
     if fields.get("foil"):
         allowed.add(fields["foil"].lower())
     for place in sorted(snapshot.places, key=len, reverse=True):
-        if place.lower() not in allowed and _named(said, place):
+        if place.lower() not in allowed and _named(said, place, forms):
             return f"claims a past the memory does not hold: names the {place}"
     if (
         q == "past_unknown"
@@ -233,15 +244,17 @@ def past_claim_problem(
             return f"says its memory of this session is gone ({m.group(0)!r})"
         return None
     if q == "past_places":
-        missing = [e.goal_name for e in snapshot.episodes if not _named(said, e.goal_name)]
+        missing = [e.goal_name for e in snapshot.episodes if not _named(said, e.goal_name, forms)]
         if missing:
             return f"does not name every errand ({', '.join(missing)})"
-    elif not _named(said, ep.goal_name):
+    elif not _named(said, ep.goal_name, forms):
         return f"does not name the place of the episode ({ep.goal_name})"
     numbers = {"past_duration": ("ep_duration", "ep_duration1"), "past_arrival": ("ep_end",)}.get(q or "", ())
     if numbers and not any(re.search(rf"(?<![\w.]){re.escape(fields[n])}(?!\d)", said) for n in numbers if n in fields):
         what = "duration" if q == "past_duration" else "time"
         return f"does not say the {what} the memory holds ({fields[numbers[0]]} s)"
+    if forms is not None:
+        return None  # the claims below are English words
     moving = snapshot.target is not None and snapshot.nav.status in ("ACCEPTED", "EXECUTING")
     if not moving and (m := _MOVING_NOW.search(said)):
         return f"claims motion now ({m.group(0)!r}) while the robot stands still"

@@ -196,6 +196,65 @@ def wording(language: str, world: str) -> Wording:
     return Wording(language, names, by_english, values(language))
 
 
+# A token of a line: letters and digits, joined by "." or "_" into one identifier (linear.x, cmd_vel).
+_TOKEN = re.compile(r"[^\W_]+(?:[._][^\W_]+)*")
+
+
+def tokens(text: str) -> set[str]:
+    """The lower-case tokens of ``text`` that hold a letter (``{fields}`` left out)."""
+    text = re.sub(r"\{\w+\}", " ", text)
+    return {t.lower() for t in _TOKEN.findall(text) if any(c.isalpha() for c in t)}
+
+
+def _strings(data: Any) -> list[str]:
+    if isinstance(data, str):
+        return [data]
+    if isinstance(data, dict):
+        return [s for v in data.values() for s in _strings(v)]
+    if isinstance(data, list):
+        return [s for v in data for s in _strings(v)]
+    return []
+
+
+@cache
+def english_words(language: str) -> frozenset[str]:
+    """The English words a line in ``language`` must not say: the words of ``phrasings.toml`` and of the
+    values English says as they are (statuses, the position source, the recoveries, the controller's
+    messages of [values.error]), less the words the language's phrasings write too (a word of both
+    languages, "robot", or an identifier) and the identifiers of its ``[terms] kept``."""
+    from core.language.locale import suffixed
+    from core.language.past import OUTCOME_WORDS
+    from core.language.rules.text import load_prompt
+
+    if language == "en":
+        return frozenset()
+    own = load_prompt(suffixed("phrasings.toml", language))
+    english = set().union(*(tokens(t) for t in _strings(load_prompt("phrasings.toml"))))
+    for kind in ("status", "source", "recovery"):
+        english |= {v.lower() for v in REQUIRED_VALUES[kind]}
+    english |= set().union(*(tokens(t) for t in OUTCOME_WORDS.values()))
+    english |= set().union(*(tokens(t) for t in own.get("values", {}).get("error", {})))
+    kept = {t.lower() for t in own.get("terms", {}).get("kept", ())}
+    theirs = set().union(*(tokens(t) for t in _strings({k: v for k, v in own.items() if k not in ("values", "terms")})))
+    theirs -= {v.lower() for v in REQUIRED_VALUES["status"]}  # never a word of the language, even where written
+    return frozenset(english - theirs - kept)
+
+
+def english_in(text: str, language: str) -> list[str]:
+    """The English words (:func:`english_words`) ``text`` says, sorted; none for English."""
+    return sorted(tokens(text) & english_words(language))
+
+
+def written(text: str, language: str) -> str:
+    """A line (numbers written with a point) as ``language`` writes it: its decimal symbol (0,22), a
+    preposition joined to a name's article ("alla cassa"). English: as it is."""
+    if language == "en":
+        return text
+    from core.language.locale import localize_numbers
+
+    return values(language).contract(localize_numbers(text, language))
+
+
 def names_said(snapshot: Snapshot, language: str) -> list[str]:
     """Every form of every name a line in ``language`` may say of ``snapshot`` (none for English: the
     snapshot's own names are those)."""
@@ -207,4 +266,17 @@ def names_said(snapshot: Snapshot, language: str) -> list[str]:
 
 Say = Callable[[str, str], str]
 
-__all__ = ["OUTCOMES", "REQUIRED_VALUES", "Say", "Values", "Wording", "names_said", "values", "wording"]
+__all__ = [
+    "OUTCOMES",
+    "REQUIRED_VALUES",
+    "Say",
+    "Values",
+    "Wording",
+    "english_in",
+    "english_words",
+    "names_said",
+    "tokens",
+    "values",
+    "wording",
+    "written",
+]

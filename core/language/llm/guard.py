@@ -20,7 +20,7 @@ from collections.abc import Iterator, Mapping
 from functools import cache
 
 from core.language.audit import audit_utterance, known_situation, line_facts
-from core.language.llm.prompts import llm_settings, narrator_prompt
+from core.language.llm.prompts import fact_settings, llm_settings, narrator_prompt
 from core.language.past import past_claim_problem
 from core.language.rules.narrator import format_number, snapshot_fields
 from core.language.situations import situation_facts
@@ -150,15 +150,18 @@ def _target_names(snapshot: Snapshot, decision: Decision | None) -> set[str]:
 
 
 @cache
-def _example_names() -> frozenset[str]:
+def _example_names(language: str = "en") -> frozenset[str]:
     """Place names the few-shot examples use: said about another world, they were copied."""
     names: set[str] = set()
+    facts = fact_settings(language)  # the labels of the facts that name places: "target: ", "known places: "
+    labels = [facts[k].split(":", 1)[0] for k in ("target", "mentioned", "places")]
+    labelled = re.compile(rf"({'|'.join(map(re.escape, labels))}): (.*?)(, x = | at \(| in \(| \(|$)")
     for frame in Frame:
-        for role, content in narrator_prompt(frame).turns:
+        for role, content in narrator_prompt(frame, language).turns:
             if role != "user":
                 continue
             for line in content.splitlines():
-                m = re.match(r"(target|asked place|known places): (.*?)(, x = | at \(| \(|$)", line)
+                m = labelled.match(line)
                 if m:
                     names.update(n.strip() for n in m.group(2).split(",") if n.strip())
     return frozenset(names)
@@ -172,13 +175,14 @@ def _missing_fact(
     decision: Decision | None,
     fields: Mapping[str, str],
     targets: set[str],
+    language: str = "en",
 ) -> str | None:
     """The first fact of the situation (prompts/situations.toml, the same in every frame) the line
     does not say, as the audit checks it; the target may be said by its id too, and a long asked-for
     place by its last word (the user's words are cut at MENTIONED_MAX characters)."""
     if known_situation(situation) is None:
         return None  # a situation prompts/situations.toml does not declare (the fact-parity test says so)
-    _, missing = line_facts(said, situation, snapshot, decision)
+    _, missing = line_facts(said, situation, snapshot, decision, language)
     for need in missing:
         if need == "target" and any(_mentions(text, n) for n in targets):
             continue
@@ -190,9 +194,19 @@ def _missing_fact(
 
 
 def _content_problem(
-    text: str, frame: Frame, situation: str, snapshot: Snapshot, decision: Decision | None, fields: Mapping[str, str]
+    text: str,
+    frame: Frame,
+    situation: str,
+    snapshot: Snapshot,
+    decision: Decision | None,
+    fields: Mapping[str, str],
+    language: str = "en",
 ) -> str | None:
     """Whether the line says what the situation needs, and nothing the snapshot contradicts."""
+    if language != "en":
+        from core.language.llm.guard_language import content_problem_in
+
+        return content_problem_in(text, situation, snapshot, decision, fields, language)
     sit = llm_settings()["situations"][situation]
     targets = _target_names(snapshot, decision)
     said = text
@@ -246,7 +260,14 @@ def _repeats_say(situation_line: str, text: str) -> str | None:
     return None
 
 
-def guard(text: str, frame: Frame, situation: str, snapshot: Snapshot, decision: Decision | None = None) -> str | None:
+def guard(
+    text: str,
+    frame: Frame,
+    situation: str,
+    snapshot: Snapshot,
+    decision: Decision | None = None,
+    language: str = "en",
+) -> str | None:
     """Why a finished generation must not be said, or None.
 
     Sanity first (length, markup, prompt leaks, loops, an unfinished sentence),
@@ -266,25 +287,26 @@ def guard(text: str, frame: Frame, situation: str, snapshot: Snapshot, decision:
         return "prompt structure leaked"
     letters = sum(c.isalpha() for c in t)
     junk = sum(not (c.isalnum() or c.isspace() or c in _PUNCT) for c in t)
-    if junk > 0.05 * len(t) or sum("a" <= c.lower() <= "z" for c in t) < 0.8 * letters:
-        return "not English prose"
+    latin = sum(("a" <= c.lower() <= "z") or (c.isalpha() and "\u00c0" <= c <= "\u024f") for c in t)
+    if junk > 0.05 * len(t) or (latin if language != "en" else sum("a" <= c.lower() <= "z" for c in t)) < 0.8 * letters:
+        return "not English prose" if language == "en" else f"not {language} prose"
     if _looping(t):
         return "repeats itself"
     if not _SENTENCE_END.search(t):
         return "unfinished sentence"
-    fields = snapshot_fields(snapshot, decision, random.Random(0))
-    problem = _content_problem(t, frame, situation, snapshot, decision, fields)
+    fields = snapshot_fields(snapshot, decision, random.Random(0), language)
+    problem = _content_problem(t, frame, situation, snapshot, decision, fields, language)
     if problem:
         return problem
-    result = audit_utterance(t, frame, snapshot)
+    result = audit_utterance(t, frame, snapshot, language=language)
     if not result.ok:
         return "audit: " + "; ".join(result.problems)
     # what the line leaves out last: what it gets wrong is the worse fault, and the reason to report
     targets = _target_names(snapshot, decision)
-    return _missing_fact(t, _QUOTED.sub(" ", t), situation, snapshot, decision, fields, targets)
+    return _missing_fact(t, _QUOTED.sub(" ", t), situation, snapshot, decision, fields, targets, language)
 
 
-def partial_problem(text: str, snapshot: Snapshot) -> bool:
+def partial_problem(text: str, snapshot: Snapshot, language: str = "en") -> bool:
     """Whether text still being generated is already lost: an ungrounded number, markup, rambling.
 
     Only checks that later tokens cannot repair: a finished number that is not in the
@@ -296,7 +318,7 @@ def partial_problem(text: str, snapshot: Snapshot) -> bool:
         return False
     if not re.search(r"\d", text):
         return False
-    return not audit_utterance(text, Frame.INTENTIONAL, snapshot).grounded
+    return not audit_utterance(text, Frame.INTENTIONAL, snapshot, language=language).grounded
 
 
 MAX_SENTENCES = 2  # what the prompts ask for; a small model that goes on usually drifts

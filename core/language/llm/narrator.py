@@ -11,6 +11,7 @@ rules' line for that call and a notice.
 
 from __future__ import annotations
 
+import copy
 import logging
 import random
 import time
@@ -22,6 +23,7 @@ from core.language.llm.generation import Generation
 from core.language.llm.guard import MAX_SENTENCES, guard, partial_problem, sentence_ends, tidy
 from core.language.llm.prompts import (
     PLACEHOLDER,
+    lead_settings,
     llm_settings,
     narration_head,
     narration_user_turn,
@@ -32,6 +34,7 @@ from core.language.llm.variety import choose_lead
 from core.language.notices import Notices
 from core.language.rules.narrator import RulesNarrator, snapshot_fields
 from core.language.types import Decision, Frame, NarrationStream, Snapshot, Utterance
+from core.language.wording import names_said, written
 from core.nav.status import ACTIVE_STATUSES
 
 log = logging.getLogger(__name__)
@@ -66,6 +69,7 @@ class LLMNarrator:
         label: str = "language model",
         wait_cold: bool = False,
         avoid_recent: bool = True,
+        language: str = "en",
     ) -> None:
         self.engine = engine
         self.wait_cold = wait_cold  # see LLMInterpreter
@@ -75,18 +79,29 @@ class LLMNarrator:
         self.max_tokens = max_tokens
         self.temperatures = tuple(temperatures)
         self.notices = notices or Notices()
-        self.rules = rules or RulesNarrator()
+        # The line's language: its prompts (llm_narrator_FRAME.<language>.txt), leads, guard and fallback phrasings.
+        self.language = language
+        self.rules = rules or RulesNarrator(language=language)
         self.label = label
         # Keep a line's wording away from the session's recent lines (core.language.llm.variety).
         self.avoid_recent = avoid_recent
         self.last: list[Generation] = []  # the model calls of the last narration (for benchmarks)
+
+    def in_language(self, language: str) -> LLMNarrator:
+        """This narrator (its engine, timeouts, notices) speaking ``language``."""
+        other = copy.copy(self)
+        other.language = language
+        other.rules = RulesNarrator(language=language)
+        other.last = []
+        return other
 
     def messages(
         self, situation: str, frame: Frame | str, snapshot: Snapshot, decision: Decision | None = None
     ) -> list[dict[str, str]]:
         """The chat the model gets (for tests and benchmarks)."""
         frame = Frame(frame)
-        return narrator_prompt(frame).messages(narration_user_turn(situation, frame, snapshot, decision))
+        turn = narration_user_turn(situation, frame, snapshot, decision, self.language)
+        return narrator_prompt(frame, self.language).messages(turn)
 
     def leads(
         self, situation: str, frame: Frame | str, active: bool = False, fields: Mapping[str, str] | None = None
@@ -97,7 +112,7 @@ class LLMNarrator:
         """
         if not self.engine.capabilities.prefill:
             return []
-        leads = llm_settings().get("leads", {}).get(Frame(frame).value, {})
+        leads = lead_settings(self.language).get(Frame(frame).value, {})
         state = "active" if active else "idle"
         found = leads.get(f"{situation}_{state}", leads.get(situation, ""))
         out = []
@@ -141,7 +156,7 @@ class LLMNarrator:
             return False
         frame = Frame(frame)
         messages = self.messages(situation, frame, snapshot, decision)
-        self.engine.prefetch(messages, head=narration_head(situation, frame, snapshot, decision))
+        self.engine.prefetch(messages, head=narration_head(situation, frame, snapshot, decision, self.language))
         return True
 
     def narrate(
@@ -202,13 +217,13 @@ class LLMNarrator:
         if skip_cold(self.engine, messages, self.wait_cold, self.notices, self.label):
             return replace(fallback, source="fallback", rejected=(("", "warming up (its prompt is being evaluated)"),))
         active = snapshot.target is not None and snapshot.nav.status in ACTIVE_STATUSES
-        fields = snapshot_fields(snapshot, decision, random.Random(0))
+        fields = snapshot_fields(snapshot, decision, random.Random(0), self.language)
         leads = self.leads(situation, frame, active, fields)
         lead = choose_lead(leads, recent, seed)
         tried = [lead]
         # The recent lines' wording is not said again, but for the facts: numbers and names.
         avoid = recent if self.engine.capabilities.avoid else ()
-        keep = [*snapshot.places, *_names(snapshot, fields)]
+        keep = [*snapshot.places, *names_said(snapshot, self.language), *_names(snapshot, fields)]
         rejected: list[tuple[str, str]] = []
         first: float | None = None
         # ``timeout`` bounds the whole narration, retry included: the session waits for one line.
@@ -229,7 +244,7 @@ class LLMNarrator:
                 temperature = self.temperatures[0]
             if lead and on_token is not None:
                 on_token(lead)
-            sink = _Sink(snapshot, on_token, lead)
+            sink = _Sink(snapshot, on_token, lead, self.language)
             called = time.monotonic() - t0
             gen = self.engine.generate(
                 messages,
@@ -262,14 +277,15 @@ class LLMNarrator:
                 self.notices.failure("narrate", f"{self.label}: {gen.error}; the rules narrate until it answers")
                 break  # a timeout or a dead server: a retry would cost as much again
             self.notices.success("narrate", f"{self.label}: narrating again")
-            text = tidy(gen.text, gen.finish)
+            text = written(tidy(gen.text, gen.finish), self.language)
             if int(llm_settings()["situations"][situation].get("sentences", MAX_SENTENCES)) == 1 and (
                 ends := sentence_ends(text)
             ):
                 text = text[: ends[0]]  # a situation whose lead says its facts: what follows is a small model's drift
-            why = guard(text, frame, situation, snapshot, decision)
+            why = guard(text, frame, situation, snapshot, decision, self.language)
             if why is None:
-                return Utterance(text, frame, situation, "llm", snapshot, tuple(rejected), first)
+                said = Utterance(text, frame, situation, "llm", snapshot, tuple(rejected), first)
+                return replace(said, language=self.language)
             rejected.append((gen.text, why))
         return replace(fallback, source="fallback", rejected=tuple(rejected), first_token_s=first)
 
@@ -298,8 +314,11 @@ def _names(snapshot: Snapshot, fields: Mapping[str, str]) -> list[str]:
 class _Sink:
     """Passes tokens on and stops a generation that is already lost (see ``guard.partial_problem``)."""
 
-    def __init__(self, snapshot: Snapshot, on_token: Callable[[str], None] | None, lead: str = "") -> None:
+    def __init__(
+        self, snapshot: Snapshot, on_token: Callable[[str], None] | None, lead: str = "", language: str = "en"
+    ) -> None:
         self.snapshot = snapshot
+        self.language = language
         self.on_token = on_token
         self.text = lead
         self.aborted = ""
@@ -309,7 +328,7 @@ class _Sink:
         self.text += piece
         if self.on_token is not None:
             self.on_token(piece)
-        if partial_problem(self.text, self.snapshot):
+        if partial_problem(self.text, self.snapshot, self.language):
             self.aborted = "ungrounded number or markup while generating"
             return True
         if len(sentence_ends(self.text)) >= MAX_SENTENCES:

@@ -103,9 +103,35 @@ def llm_settings() -> dict[str, Any]:
 
 
 @cache
-def narrator_prompt(frame: Frame) -> ChatPrompt:
-    """The frame's prompt file, ``prompts/llm_narrator_FRAME.txt``."""
-    return parse_chat_prompt(_prompt_text(f"llm_narrator_{frame.value}.txt"))
+def _language_settings(language: str) -> dict[str, Any]:
+    """``prompts/llm.<language>.toml``: the FACTS lines and the leads in another language than English."""
+    from core.language.locale import suffixed
+
+    data = tomllib.loads(_prompt_text(suffixed("llm.toml", language)))
+    missing = sorted(llm_settings()["facts"].keys() - data.get("facts", {}).keys())
+    if missing:
+        raise ValueError(f"prompts/{suffixed('llm.toml', language)} lacks facts: {', '.join(missing)}")
+    return data
+
+
+def lead_settings(language: str = "en") -> dict[str, Any]:
+    """The [leads] of each frame: ``prompts/llm.toml``'s for English, ``prompts/llm.<language>.toml``'s else."""
+    if language == "en":
+        return dict(llm_settings().get("leads", {}))
+    return dict(_language_settings(language).get("leads", {}))
+
+
+def fact_settings(language: str = "en") -> dict[str, str]:
+    """The FACTS lines (``[facts]``) the model gets: llm.toml's, or llm.<language>.toml's."""
+    return dict((llm_settings() if language == "en" else _language_settings(language))["facts"])
+
+
+@cache
+def narrator_prompt(frame: Frame, language: str = "en") -> ChatPrompt:
+    """The frame's prompt file, ``prompts/llm_narrator_FRAME.txt`` (``llm_narrator_FRAME.<language>.txt``)."""
+    from core.language.locale import suffixed
+
+    return parse_chat_prompt(_prompt_text(suffixed(f"llm_narrator_{frame.value}.txt", language)))
 
 
 def decision_schema(world: World) -> dict[str, Any]:
@@ -259,32 +285,38 @@ STABLE_FACTS = frozenset({"target", "target_name", "target_xy", "places", "menti
 
 
 def _narration_parts(
-    situation: str, frame: Frame, snapshot: Snapshot, decision: Decision | None
+    situation: str, frame: Frame, snapshot: Snapshot, decision: Decision | None, language: str = "en"
 ) -> tuple[str, list[tuple[str, str]]]:
-    """The SITUATION line and the (fact key, fact line) pairs of one narration."""
+    """The SITUATION line and the (fact key, fact line) pairs of one narration (the facts' names and
+    values in ``language``: the line says them so)."""
     cfg = llm_settings()
     sit = cfg["situations"][situation]
-    fields = snapshot_fields(snapshot, decision, random.Random(0))
+    fields = snapshot_fields(snapshot, decision, random.Random(0), language)
     lines = []
+    facts = fact_settings(language)
     for key in sit.get(f"facts_{frame.value}", sit.get("facts", [])):
-        template = cfg["facts"][key]
+        template = facts[key]
         names = set(PLACEHOLDER.findall(template))
         if names <= fields.keys():
             lines.append((key, template.format_map(fields)))
     return f"SITUATION: {sit['say']}", lines
 
 
-def narration_user_turn(situation: str, frame: Frame, snapshot: Snapshot, decision: Decision | None) -> str:
+def narration_user_turn(
+    situation: str, frame: Frame, snapshot: Snapshot, decision: Decision | None, language: str = "en"
+) -> str:
     """SITUATION and FACTS for one narration (the variable part of the prompt)."""
-    head, lines = _narration_parts(situation, frame, snapshot, decision)
+    head, lines = _narration_parts(situation, frame, snapshot, decision, language)
     facts = "\n".join(line for _, line in lines) if lines else "(none)"
     return f"{head}\nFACTS:\n{facts}"
 
 
-def narration_head(situation: str, frame: Frame, snapshot: Snapshot, decision: Decision | None = None) -> str:
+def narration_head(
+    situation: str, frame: Frame, snapshot: Snapshot, decision: Decision | None = None, language: str = "en"
+) -> str:
     """The start of :func:`narration_user_turn` that stays the same while the goal does:
     the SITUATION line and the leading facts in :data:`STABLE_FACTS`."""
-    head, lines = _narration_parts(situation, frame, snapshot, decision)
+    head, lines = _narration_parts(situation, frame, snapshot, decision, language)
     text = f"{head}\nFACTS:\n"
     for i, (key, line) in enumerate(lines):
         if key not in STABLE_FACTS:

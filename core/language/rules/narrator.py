@@ -254,10 +254,9 @@ class RulesNarrator:
         """``text`` with its numbers in the language's writing (the fields hold them with a point)."""
         if self.language == "en":
             return text
-        from core.language.locale import localize_numbers
-        from core.language.wording import values
+        from core.language.wording import written
 
-        return values(self.language).contract(localize_numbers(text, self.language))
+        return written(text, self.language)
 
     def narrate(
         self,
