@@ -50,6 +50,16 @@ async def _type(pilot, text: str) -> None:
     await pilot.press("enter")
 
 
+async def _search_palette(pilot, query: str) -> None:
+    """``query`` in the open command palette's search box, as typing it would leave it: one change
+    of the box (the palette searches on every change), not one pilot key press per character; each
+    press waits for the app to go idle, which it never does while the sim runs (up to 2 s a key)."""
+    from textual.command import CommandInput
+
+    pilot.app.screen.query_one(CommandInput).value = query
+    await pilot.pause(0.5)
+
+
 async def _wait_for(pilot, predicate, timeout: float = 180.0) -> None:  # generous: 2 loaded cores
     end = time.monotonic() + timeout
     while not predicate():
@@ -86,12 +96,10 @@ async def test_frames_are_counterbalanced_locked_and_never_shown(tmp_path):
                 assert not CUES.search(text), CUES.search(text)
                 # the palette has no frame, world or recording commands
                 await pilot.press("ctrl+p")
-                await pilot.press(*"frame")
-                await pilot.pause(0.5)
+                await _search_palette(pilot, "frame")
                 shown = screen_text(app).replace("frame", "", 1)  # the query typed into the palette
                 assert not CUES.search(shown) and "world" not in shown.lower() and "record" not in shown.lower()
-                await pilot.press(*["backspace"] * 5, *"stop")
-                await pilot.pause(0.5)
+                await _search_palette(pilot, "stop")
                 assert "Stop the robot" in screen_text(app)  # the palette does search: the test can fail
                 await pilot.press("escape")
         finally:
