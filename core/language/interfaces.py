@@ -115,6 +115,11 @@ class Narrator(Protocol):
     """The narration layer: a snapshot said in a frame."""
 
     wait_cold: bool  # as Interpreter.wait_cold
+    language: str  # the code of the language it speaks (core.language.locale)
+
+    def in_language(self, language: str) -> Narrator:
+        """The same narrator speaking ``language`` (its prompts, phrasings and lexicons)."""
+        ...
 
     def narrate(
         self,

@@ -64,12 +64,11 @@ class SessionConfig:
 
 
 def _speak(backend: LanguageBackend, language: str) -> None:
-    """The backend's narrator in ``language``: its rules phrasings (the model narrator speaks English)."""
+    """The backend's narrator in ``language``: the model's prompts of that language, or the rules' phrasings."""
     from core.language.locale import check_language
-    from core.language.rules.narrator import RulesNarrator
 
-    backend.narrator = RulesNarrator(language=check_language(language))  # type: ignore[misc]
-    backend.notes.append(f"the robot speaks {language}: prompts/phrasings.{language}.toml (the rules narrator)")
+    backend.narrator = backend.narrator.in_language(check_language(language))  # type: ignore[misc]
+    backend.notes.append(f"the robot speaks {language}: prompts/*.{language}.* (its prompts, phrasings and lexicons)")
 
 
 def build_session(config: SessionConfig, backend: LanguageBackend | None = None) -> Session:
@@ -80,6 +79,8 @@ def build_session(config: SessionConfig, backend: LanguageBackend | None = None)
     (an unknown frame) with a message for the user.
     """
     world = load_world(config.world)
+    if config.language != "en":
+        world.check_names(config.language)  # the robot names the places in the language: every one has a name
     policy = FramePolicy(config.frame, config.seed)
     if backend is None:
         timeouts = {"decision_timeout": FAST_TIMEOUT, "narration_timeout": FAST_TIMEOUT}

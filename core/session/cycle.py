@@ -310,7 +310,7 @@ class SessionCore:
         """The rules narrator's line for a request whose model narration failed."""
         from core.language.rules.narrator import RulesNarrator
 
-        utt = RulesNarrator().narrate(
+        utt = RulesNarrator(language=self.narrator.language).narrate(
             request.situation, request.frame, request.snapshot, request.decision, self.narration_rng
         )
         return replace(utt, source="fallback")

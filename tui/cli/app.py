@@ -34,7 +34,7 @@ from tui.cli.options import frame_option, language_option, llm_option, renderer_
 )
 @click.option("--lidar", is_flag=True, help="draw the lidar returns on the plan view")
 @renderer_option("the camera pane")
-@language_option("the robot's language (en, it): another than English is said by its phrasings (the rules narrator)")
+@language_option("the robot's language (en, it): its prompts (a model backend) or phrasings (rules), and place names")
 def run(
     world: str,
     frame: str,

@@ -227,6 +227,10 @@ class RulesNarrator:
         if unknown_cases:
             raise ValueError(f"unknown cases {', '.join(unknown_cases)}; use {', '.join(_CASES)}")
 
+    def in_language(self, language: str) -> RulesNarrator:
+        """The narrator of ``language``'s phrasings."""
+        return RulesNarrator(language=language)
+
     def variants(
         self,
         situation: str,

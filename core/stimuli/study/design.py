@@ -443,13 +443,6 @@ class StudyFile(TomlModel):
         """The study's languages: ``languages``, or the one ``language``."""
         return self.languages or (self.language,)
 
-    @model_validator(mode="after")
-    def _rules_in_other_languages(self) -> StudyFile:
-        other = next((lang for lang in self.all_languages if lang != "en"), None)
-        if other is not None and self.llm != "rules":
-            raise At(("llm",), f'a study in {other!r} is narrated by its phrasings: set llm = "rules"')
-        return self
-
     @field_validator("burn_in", mode="before")
     @classmethod
     def _flag(cls, value: Any) -> Any:
