@@ -178,12 +178,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--pairs", type=int, default=2, help="snapshot pairs per world (2: the bench's 40 lines a frame)")
     p.add_argument("--no-acceptance", action="store_true", help="skip the acceptance set")
     p.add_argument("--one-session", action="store_true", help="variety: the bookstore's session only (as --quick)")
+    p.add_argument("--language", default="en", help="the narrator's language (its prompts, leads and guard): en, it")
     args = p.parse_args(argv)
     with (
         tempfile.TemporaryDirectory(prefix="mentalist-bench-cache-") as cache,
         mock.patch.dict(os.environ, {"MENTALIST_CACHE_DIR": cache}),
     ):
         backend = make_backend("embedded", decision_timeout=60.0, narration_timeout=60.0)
+        if args.language != "en":
+            backend.narrator = backend.narrator.in_language(args.language)
         backend.narrator.wait_cold = True
         try:
             frames = [Frame(f) for f in args.frames.split(",")] if not args.no_acceptance else []
