@@ -50,14 +50,14 @@ async def _type(pilot, text: str) -> None:
     await pilot.press("enter")
 
 
-async def _search_palette(pilot, query: str) -> None:
+async def _search_palette(pilot, query: str, wait: float = 0.5) -> None:
     """``query`` in the open command palette's search box, as typing it would leave it: one change
     of the box (the palette searches on every change), not one pilot key press per character; each
     press waits for the app to go idle, which it never does while the sim runs (up to 2 s a key)."""
     from textual.command import CommandInput
 
     pilot.app.screen.query_one(CommandInput).value = query
-    await pilot.pause(0.5)
+    await pilot.pause(wait)
 
 
 async def _wait_for(pilot, predicate, timeout: float = 180.0) -> None:  # generous: 2 loaded cores
@@ -281,8 +281,8 @@ async def test_the_lab_speaks_the_study_language(tmp_path):
                 assert shown in text, shown
             assert "Qui puoi parlare con il robot" in text and app.title == it["title"]
             italian_only(text)
-            await pilot.press("ctrl+p", *"zzz")  # nothing matches: the lab's commands, not Textual's English
-            await pilot.pause(0.8)
+            await pilot.press("ctrl+p")
+            await _search_palette(pilot, "zzz", wait=0.8)  # nothing matches: the lab's commands, not Textual's English
             text = screen_text(app)
             assert it["command_finish"] in text and it["command_stop"] in text and "No matches" not in text
             await pilot.press("escape", "ctrl+q")
