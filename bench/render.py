@@ -22,6 +22,7 @@ time, because other work shares the machine's cores and stretches the wall clock
 from __future__ import annotations
 
 import json
+import math
 import os
 import resource
 import shutil
@@ -30,6 +31,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from bench.figures import Figure, figure
 
@@ -177,6 +179,89 @@ def front_frames(poses: list[list[float]], every: list[list[float]]) -> list[Fig
     return figures
 
 
+QUALITY_POSES = {
+    "small_house": [(1.0, 1.0, 1.0), (2.0, 1.5, 0.3), (3.0, 2.0, 2.5)],
+    "bookstore": [(0.5, 1.0, -1.57), (2.0, 0.5, 0.0), (3.5, 1.0, 1.2)],
+}
+
+
+def _psnr(a: Any, b: Any) -> float:
+    import numpy as np
+
+    mse = float(np.mean((a.astype(float) - b.astype(float)) ** 2))
+    return 10 * math.log10(255**2 / mse)
+
+
+def _quality_main() -> None:
+    """In a child: each renderer's 640x480 frames against its own 4x4-supersampled frames (2560x1920 drawn
+    without a post-filter, box-filtered down), PSNR over the whole frame and over the geometric edges
+    (pixels within one of a jump of over 5% in moderngl's depth: silhouettes and creases, not texture)."""
+    import numpy as np
+
+    from core.sim import moderngl_renderer as gl
+    from core.stimuli.render import FrontCamera
+    from core.world import load_world
+
+    w, h, k = *SIZE, 4
+    rows: dict[str, list[tuple[float, float]]] = {}
+    masks: dict[tuple, Any] = {}
+    for renderer, variants in (("moderngl", ("FXAA", "no AA")), ("pybullet-egl", ("as drawn",))):
+        for world, poses in QUALITY_POSES.items():
+            for variant in variants:
+                small, big = (
+                    FrontCamera(load_world(world), w, h, renderer),
+                    FrontCamera(load_world(world), w * k, h * k, renderer),
+                )
+                if small.renderer != renderer:
+                    continue
+                for pose in poses:
+                    gl.FXAA = variant != "no AA"
+                    image = small.render(*pose)
+                    if (world, pose) not in masks and renderer == "moderngl":
+                        scene = small.sim._scene
+                        with scene.ctx:
+                            raw = scene._target(w, h)[0].read(components=1, attachment=-1, dtype="f4")
+                        d = np.frombuffer(raw, dtype="f4").reshape(h, w)[::-1]
+                        z = 0.02 * 30.0 / (30.0 - d * (30.0 - 0.02))  # metres (the projection's near and far)
+                        jump = np.zeros((h, w), dtype=bool)
+                        for axis in (0, 1):
+                            other = np.roll(z, 1, axis=axis)
+                            jump |= np.abs(other - z) / np.minimum(other, z) > 0.05
+                        jump[0, :] = jump[:, 0] = False
+                        masks[(world, pose)] = (
+                            jump
+                            | np.roll(jump, 1, 0)
+                            | np.roll(jump, -1, 0)
+                            | np.roll(jump, 1, 1)
+                            | np.roll(jump, -1, 1)
+                        )
+                    gl.FXAA = False
+                    ref = big.render(*pose).reshape(h, k, w, k, 3).astype(float).mean(axis=(1, 3))
+                    edge = masks[(world, pose)]
+                    rows.setdefault(f"{renderer}, {variant}", []).append(
+                        (_psnr(image, ref), _psnr(image[edge], ref[edge]))
+                    )
+                small.close()
+                big.close()
+    gl.FXAA = True
+    out = {name: [float(np.mean([r[i] for r in got])) for i in (0, 1)] for name, got in rows.items()}
+    out["edge share"] = [float(np.mean([m.mean() for m in masks.values()]))] * 2
+    print("RESULT", json.dumps(out))
+
+
+def edge_quality() -> list[Figure]:
+    """Anti-aliasing against a 4x4-supersampled frame: PSNR of moderngl with FXAA, without, and the EGL plugin."""
+    got = _child("from bench.render import _quality_main; _quality_main()", {}, "quality")
+    share = got.pop("edge share")[0]
+    n = sum(len(p) for p in QUALITY_POSES.values())
+    figures = []
+    for name, (whole, edge) in got.items():
+        what = f"{name}, {n} frames of both worlds, against 4x4 supersampling"
+        figures.append(figure(GROUP, f"PSNR at geometric edges ({share:.1%} of pixels), {what}", edge, "dB"))
+        figures.append(figure(GROUP, f"PSNR over the frame, {what}", whole, "dB"))
+    return figures
+
+
 def export_task(src: Path, tmp: Path, renderer: str, target: str = "") -> list[Figure]:
     """The recording's export (both views, 640x480, 10 fps, 2 workers) with ``renderer``: wall and CPU seconds."""
     from core.stimuli.export import export
@@ -234,6 +319,7 @@ def bench_render(quick: bool = False) -> list[Figure]:
         if not quick:
             figures += export_task(src, tmp, "pybullet-egl")
             figures += paper_from_nothing(tmp)
+            figures += edge_quality()
         load = os.getloadavg()[0]
         figures.append(figure(GROUP, "load average (1 min) at the end", load, ""))
     return figures
