@@ -280,6 +280,7 @@ async def test_the_lab_speaks_the_study_language(tmp_path):
             for shown in (it["stop_key"], it["finish_key"], it["palette_key"], it["camera"], "tempo rimasto"):
                 assert shown in text, shown
             assert "Qui puoi parlare con il robot" in text and app.title == it["title"]
+            assert "L'appartamento" in text and "Small house" not in text  # the world's Italian name
             italian_only(text)
             await pilot.press("ctrl+p")
             await _search_palette(pilot, "zzz", wait=0.8)  # nothing matches: the lab's commands, not Textual's English

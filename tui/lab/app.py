@@ -110,10 +110,12 @@ class LabApp(MentalistApp, inherit_bindings=False):
         minutes: float,
         texts: dict[str, str],
         clock: Callable[[], float] = time.monotonic,
+        language: str = "en",
     ) -> None:
         super().__init__(config, session, recording)
         self.lab, self.assignment, self.instruments, self.settings = lab, assignment, instruments, settings
         self.texts = texts  # the [lab] texts of the study's language
+        self.language = language
         self.title = texts["title"]
         self._bindings = translated_bindings(self._bindings, texts)
         self.minutes = minutes
@@ -191,7 +193,13 @@ class LabApp(MentalistApp, inherit_bindings=False):
         # the main screen's status line (the palette may be on top: then NoMatches, and the guard;
         # a tick during the app's shutdown finds no screen at all)
         if self.screen_stack:
-            self.screen_stack[0].query_one(LabStatusBar).show_time(self.world.display_name, left)
+            self.screen_stack[0].query_one(LabStatusBar).show_time(self._world_name(), left)
+
+    def _world_name(self) -> str:
+        # the world's name in the language (its [names.<code>] table); the places the participant
+        # types stay the command layer's (English) names
+        named = self.world.names_in(self.language).get("world") if self.language != "en" else None
+        return named[:1].upper() + named[1:] if named else self.world.display_name
 
     def action_toggle_camera(self) -> None:
         if self.settings.show_camera:

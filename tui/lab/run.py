@@ -104,7 +104,7 @@ def build_lab(
     lab.set_recording(a.participant_id, str(out))
     app_config = AppConfig(world=world, frame=a.frame, llm=llm, seed=seed, recordings_dir=recordings, speed=speed,
                            show_lidar=lab_settings.show_lidar)  # fmt: skip
-    app = LabApp(app_config, session, out, lab, a, ins, lab_settings, minutes, texts)
+    app = LabApp(app_config, session, out, lab, a, ins, lab_settings, minutes, texts, language=language)
     return LabLaunch(app, db, session, out, texts=texts)
 
 
