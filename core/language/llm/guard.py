@@ -89,10 +89,18 @@ def _says_number(text: str, number: str) -> bool:
     return re.search(rf"(?<![\w.-]){re.escape(number)}(?![\d])", text) is not None
 
 
-def _pair_problem(text: str, snapshot: Snapshot, targets: set[str]) -> str | None:
+def _pair_problem(
+    text: str,
+    snapshot: Snapshot,
+    targets: set[str],
+    pose_cues: tuple[str, ...] = _POSE_CUES,
+    target_cues: tuple[str, ...] = _TARGET_CUES,
+    at: str = "at",
+) -> str | None:
     """A coordinate pair said as the wrong thing: the target's after "I'm at", the pose after its name.
 
-    The audit checks that a pair is the pose or the target; a small model swaps them.
+    The audit checks that a pair is the pose or the target; a small model swaps them. ``pose_cues``,
+    ``target_cues`` and ``at`` are another language's words (its numbers read back to a point first).
     """
     if snapshot.target is None:
         return None
@@ -101,8 +109,8 @@ def _pair_problem(text: str, snapshot: Snapshot, targets: set[str]) -> str | Non
     if math.hypot(snapshot.pose.x - snapshot.target.x, snapshot.pose.y - snapshot.target.y) < NEAR_M:
         return None  # at the target either pair is right
     lowered = text.lower()
-    cues = [(c, "pose") for c in _POSE_CUES] + [(c, "target") for c in _TARGET_CUES]
-    cues += [(f"{n.lower()} at", "target") for n in targets]
+    cues = [(c, "pose") for c in pose_cues] + [(c, "target") for c in target_cues]
+    cues += [(f"{n.lower()} {at}", "target") for n in targets]
     for m in _PAIR.finditer(text):
         before = lowered[max(0, m.start() - 48) : m.start()].rstrip()
         roles = {role for cue, role in cues if cue in before[-len(cue) - CUE_SPAN_CHARS :]}

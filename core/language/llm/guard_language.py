@@ -20,6 +20,7 @@ from core.language.llm.guard import (
     PERCENT_SPAN_CHARS,
     _example_names,
     _mentions,
+    _pair_problem,
     _target_names,
 )
 from core.language.llm.prompts import llm_settings
@@ -38,6 +39,18 @@ def _claims(language: str) -> dict[str, re.Pattern[str]]:
 
     table = load_prompt(suffixed("frames.toml", language)).get("guard", {})
     return {k: re.compile(rf"(?<!\w)(?:{'|'.join(v)})(?!\w)", re.IGNORECASE) for k, v in table.items() if v}
+
+
+@cache
+def _cue_words(language: str) -> tuple[tuple[str, ...], tuple[str, ...], str] | None:
+    """(pose cues, target cues, the word for "at") of ``[guard]`` in frames.<code>.toml, or None."""
+    from core.language.locale import suffixed
+    from core.language.rules.text import load_prompt
+
+    table = load_prompt(suffixed("frames.toml", language)).get("guard", {})
+    if not table.get("pose_cues") or not table.get("target_cues"):
+        return None
+    return tuple(table["pose_cues"]), tuple(table["target_cues"]), str(table.get("at", "at"))
 
 
 def content_problem_in(
@@ -82,6 +95,13 @@ def content_problem_in(
             near = text[max(0, m.start() - PERCENT_SPAN_CHARS) : m.end() + PERCENT_SPAN_CHARS]
             if not claims["sure"].search(near):
                 return f"says a percentage ({m.group(0)}) that is not a confidence"
+    words = _cue_words(language)
+    if words:
+        from core.language.locale import delocalize_numbers
+
+        pair = _pair_problem(delocalize_numbers(text, language), snapshot, targets, *words)
+        if pair:
+            return pair
     negation = claims.get("negation")
     arrived = snapshot.nav.status == SUCCEEDED
     moving = snapshot.target is not None and snapshot.nav.status in ACTIVE_STATUSES

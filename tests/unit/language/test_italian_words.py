@@ -150,3 +150,21 @@ def test_a_world_without_an_italian_name_for_a_place_is_refused_in_one_line(tmp_
     assert "names.it" in str(bad.value) and "\n" not in str(bad.value)
     # English needs no table: the world's own names
     assert load_world(world).check_names("en")["fridge"] == "refrigerator"
+
+
+def test_the_italian_guard_refuses_english_swapped_pairs_and_other_places() -> None:
+    from core.language.llm.guard import guard
+
+    s = Snapshot.from_dict(MOMENTS["moving"])  # going to the wellness bookshelf, pose (0.08, 0.45)
+    ok = "Credo di essere in (0,08; 0,45), diretto verso lo scaffale del benessere."
+    assert guard(ok, Frame.INTENTIONAL, "answer_position", s, None, "it") is None
+    cases = {
+        "Credo di essere in (0,08; 0,45), the target is near.": "English words",
+        "L'obiettivo attuale è lo scaffale del benessere. Il robot è in (-1,56; -1,59).": "as its own position",
+        "Credo che lo scaffale del benessere si trovi in (0,08; 0,45), e intendo arrivarci.": "as the target's",
+        "Credo di essere in (0,08; 0,45), diretto verso la cassa.": "names la cassa, not the target",
+        "Credo di essere in (0,08; 0,45), e sono arrivato allo scaffale del benessere.": "claims arrival",
+    }
+    for text, why in cases.items():
+        problem = guard(text, Frame.INTENTIONAL, "answer_position", s, None, "it")
+        assert problem is not None and why in problem, (text, problem)
