@@ -257,8 +257,8 @@ def written(text: str, language: str) -> str:
 
 def names_said(snapshot: Snapshot, language: str) -> list[str]:
     """Every form of every name a line in ``language`` may say of ``snapshot`` (none for English: the
-    snapshot's own names are those)."""
-    if language == "en":
+    snapshot's own names are those, nor for a snapshot that names no world: it holds no place)."""
+    if language == "en" or not snapshot.world:
         return []
     w = wording(language, snapshot.world)
     return w.names_said(w.snapshot(snapshot))
