@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import functools
+import hashlib
 import json
 import re
 import subprocess
@@ -311,19 +312,33 @@ def test_an_italian_keyboard_only_participant_sees_italian_pages_with_no_axe_vio
         assert {row["language"] for row in csv.DictReader(f)} == {"it"}
 
 
+@pytest.fixture(scope="module")
+def bilingual_set_dir() -> Path:
+    from tests.support.study_build import bilingual
+
+    return bilingual()[0]
+
+
 def test_a_bilingual_set_shows_each_list_in_its_language(
-    browser: Browser, static_server: tuple[str, Path], tmp_path: Path
+    browser: Browser, bilingual_set_dir: Path, static_server: tuple[str, Path], tmp_path: Path
 ) -> None:
     """A set of English and Italian lists: each list's page in its language; an unknown list says so."""
     from core.study.jspsych import list_languages
     from core.study.stimulus_set import load_stimulus_set
-    from tests.support.study_build import bilingual
     from web.catalogue import catalogue
 
-    set_dir = bilingual()[0]
+    set_dir = bilingual_set_dir
     url, out = static_server
     mentalist("stimuli", "jspsych", str(set_dir), "--out", str(out))
-    languages = list_languages(load_stimulus_set(set_dir))
+    sset = load_stimulus_set(set_dir)
+    languages = list_languages(sset)
+    assert languages == {lid: items[0].language for lid, items in sset.lists.items()}  # lists.csv's
+    study = json.loads((out / "study.js").read_text(encoding="utf-8").split(" = ", 1)[1].rstrip().rstrip(";"))
+    assert study["list_languages"] == languages and sorted(study["languages"]) == ["en", "it"]
+    for lang, part in study["languages"].items():  # each language's page words and instruments
+        source = instruments_path(None, lang)
+        assert part["ui"] == catalogue(lang) and part["pages"] == load_instruments(source).pages
+        assert part["instruments_sha256"] == hashlib.sha256(source.read_bytes()).hexdigest()
     first = {lang: next(lid for lid, ll in languages.items() if ll == lang) for lang in ("en", "it")}
     page = browser.new_page()
     try:
