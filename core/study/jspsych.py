@@ -145,7 +145,7 @@ def experiment_study(
     return {
         "format": FORMAT,
         "set_sha256": sset.set_sha256,
-        "language": sset.manifest.study.language,  # the page's before a list is assigned
+        "language": sset.languages[0],  # the page's before a list is assigned (the set's first, as the server)
         "languages": out_languages,
         "list_languages": languages,
         "completion": done.model_dump(),

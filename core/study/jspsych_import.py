@@ -90,7 +90,7 @@ class Importer:
     def __init__(self, sset: StimulusSet, ins: Instruments, db: Database) -> None:
         # each list's language, and the instruments of each language (default.it.toml beside default.toml)
         self.languages, self.by_language = list_languages(sset), set_instruments(sset, ins)
-        first = self.by_language.get(sset.manifest.study.language) or next(iter(self.by_language.values()))
+        first = self.by_language.get(sset.languages[0]) or next(iter(self.by_language.values()))
         self.sset, self.ins, self.db = sset, first, db
         self.instruments_sha256 = {
             lang: hashlib.sha256(i.source.read_bytes()).hexdigest() for lang, i in self.by_language.items()
