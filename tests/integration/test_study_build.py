@@ -83,7 +83,7 @@ def test_lists_csv_is_the_counterbalanced_design(ref: tuple[Path, dict]) -> None
         rows = list(csv.DictReader(f))
     expect = make_lists(["table", "cash"], study.frames, study.views, study.design, study.seed)
     assert [tuple(r.values()) for r in rows] == [
-        (str(r.list_id), str(r.position), r.task, r.condition, r.view, r.item) for r in expect
+        (str(r.list_id), str(r.position), r.task, r.condition, r.view, r.item, r.language) for r in expect
     ]
     assert {r["item"] for r in rows} <= {i["item"] for i in json.loads((out / "manifest.json").read_text())["items"]}
 
