@@ -39,6 +39,8 @@ A ``say`` step's words are English: the command layer reads them. What the subti
 them in another language of the study is the step's text in that language (``it = "..."`` beside
 ``say``); a task that plays a scenario gives them as ``say_text = { it = ["...", ...] }``, one per
 say step of the scenario in order. A study in another language refuses a say step without its text.
+In a study of several languages a task's IST pair is given per language
+(``ist_mentalistic = { en = "...", it = "..." }``, the same for ``ist_mechanistic``).
 
 Every error names the file, the task, the field and the fix (:class:`StudyError`). The format is
 :class:`StudyFile` with its :class:`TaskEntry` and :class:`CompletionTable` (pydantic models).

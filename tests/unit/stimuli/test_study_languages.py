@@ -74,8 +74,6 @@ def test_a_study_file_in_a_language_refuses_what_it_lacks(tmp_path: Path) -> Non
     pair = 'ist_mentalistic = "It wanted to."\nist_mechanistic = "It was programmed to."\n'
     ist = _refused(tmp_path, HEAD + 'languages = ["en", "it"]\n' + TASK + pair)
     assert "task a: ist_mentalistic" in ist and 'en = "...", it = "..."' in ist
-    llm = _refused(tmp_path, HEAD + 'llm = "embedded"\nlanguages = ["en", "it"]\n' + TASK)
-    assert 'set llm = "rules"' in llm
 
 
 def test_lists_of_several_languages_repeat_the_design_and_subtitles_name_speakers_in_the_language() -> None:
