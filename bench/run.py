@@ -128,33 +128,33 @@ BENCHMARKS: dict[str, Callable[[bool], list[Figure]]] = {
 }
 
 
-def _register_optional() -> None:
-    # Benchmarks whose modules pull in heavier dependencies (video, models) load lazily.
-    from bench.export import bench_export
-    from bench.stimuli import bench_stimuli
+# Benchmarks whose modules pull in heavier dependencies (video, models, statsmodels), by name: each is
+# imported only when it runs, so that one group's figures (the language group's peak RSS above all)
+# never count another's imports. In the order they run.
+OPTIONAL = {
+    "export": "bench.export:bench_export",
+    "stimuli": "bench.stimuli:bench_stimuli",
+    "render": "bench.render:bench_render",
+    "study": "bench.study:bench_study",
+    "report": "bench.report:bench_report",
+    "grounding": "bench.grounding:bench_grounding",
+    "past": "bench.past:bench_past",
+    "language": "bench.language:bench_language",
+}
 
-    BENCHMARKS["export"] = bench_export
-    BENCHMARKS["stimuli"] = bench_stimuli
-    from bench.render import bench_render
 
-    BENCHMARKS["render"] = bench_render
-    from bench.study import bench_study
+def _register_optional(only: list[str] | None = None) -> None:
+    import importlib
 
-    BENCHMARKS["study"] = bench_study
-    from bench.report import bench_report
-
-    BENCHMARKS["report"] = bench_report
-    from bench.grounding import bench_grounding
-
-    BENCHMARKS["grounding"] = bench_grounding
-    from bench.past import bench_past
-
-    BENCHMARKS["past"] = bench_past
-    try:
-        from bench.language import bench_language
-    except ImportError:
-        return
-    BENCHMARKS["language"] = bench_language
+    for name, where in OPTIONAL.items():
+        if name in BENCHMARKS or (only and name not in only):
+            continue
+        module, _, function = where.partition(":")
+        try:
+            BENCHMARKS[name] = getattr(importlib.import_module(module), function)
+        except ImportError:
+            if name != "language":  # the language benchmark needs the optional model extra
+                raise
 
 
 def run_benchmarks(
@@ -167,7 +167,7 @@ def run_benchmarks(
     ``extra`` adds benchmarks that live outside core (the app's, which needs Textual). A missed
     target is a figure like any other: the caller prints it.
     """
-    _register_optional()
+    _register_optional(only)
     figures: list[Figure] = []
     for name, fn in {**BENCHMARKS, **(extra or {})}.items():
         if only and name not in only:

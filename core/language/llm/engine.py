@@ -128,9 +128,10 @@ class LocalEngine:
             verbose=False,  # llama.cpp's logs on stderr would corrupt the TUI
         )
         self._format = self._formatter()
-        self._kv = PrefixStates(self.llama)
+        self._kv = PrefixStates(self.llama, self.cache_dir)  # states put aside go to files there
 
     def _unload(self) -> None:
+        self._kv.close()
         self.llama.close()
 
     def _formatter(self) -> Callable[[Messages], str]:
@@ -158,7 +159,7 @@ class LocalEngine:
 
     def _save_disk(self, tokens: Sequence[int]) -> None:
         """Keep the state (which holds exactly ``tokens``) for the next run."""
-        if self._store is not None and self._store.save(tokens, self._kv.get_state):
+        if self._store is not None and self._store.save(tokens, lambda: self._kv.state_file(self._store.folder)):
             self.disk_saves += 1
 
     def _load_disk(self, tokens: Sequence[int]) -> bool:

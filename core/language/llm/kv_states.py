@@ -6,25 +6,40 @@ re-evaluate the whole prefix at every switch, seconds on two cores.
 :class:`PrefixStates` puts the current state aside before a switch (~14 MB for
 600 tokens) and restores the new prefix's state if one was kept: the switch
 costs a copy. Only the model's worker thread calls it.
+
+With a folder (the engine's prompt cache), a state put aside is written by llama.cpp
+straight into a file of its own there, unlinked at once (it goes when the process does),
+and read back through a memory map: it lives in the page cache, not in the process
+(4-6 states were 60-90 MB of the process's RSS), and a switch costs the same copy plus
+~5 ms. Without one, states are kept in memory as before.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import mmap
+import os
+import tempfile
 from collections.abc import Callable, Sequence
-from typing import Any
+from pathlib import Path
+from typing import Any, BinaryIO
 
 import numpy as np
 
 
 class PrefixStates:
-    """The states of one ``Llama``'s context, by prefix key (see ``generation.prefix_key``)."""
+    """The states of one ``Llama``'s context, by prefix key (see ``generation.prefix_key``).
+
+    ``folder``: where states put aside are written (unlinked files); None keeps them in memory.
+    """
 
     MAX_STATES = 6  # a world or two of commands and three frames of narration
 
-    def __init__(self, llama: Any) -> None:
+    def __init__(self, llama: Any, folder: Path | None = None) -> None:
         self.llama = llama
-        self._states: dict[str, tuple[bytearray, list[int]]] = {}
+        self.folder = folder
+        self._states: dict[str, tuple[bytearray | BinaryIO, list[int]]] = {}
         self.key: str | None = None  # the prefix the context holds now
         self.switches = 0
 
@@ -38,14 +53,69 @@ class PrefixStates:
             return
         llama = self.llama
         if self.key is not None and llama.n_tokens > 0:
-            self._states.pop(self.key, None)
-            self._states[self.key] = (self.get_state(), llama.input_ids[: llama.n_tokens].tolist())
+            self._drop(self.key)
+            self._states[self.key] = (self._put_aside(), llama.input_ids[: llama.n_tokens].tolist())
             while len(self._states) > self.MAX_STATES:
-                self._states.pop(next(iter(self._states)))
+                self._drop(next(iter(self._states)))
         self.key = key
         saved = self._states.get(key)
-        if saved is not None and self.set_state(*saved):
+        if saved is not None and self._restore(*saved):
             self.switches += 1
+
+    def close(self) -> None:
+        """Let go of the states put aside (their files, if any)."""
+        for key in list(self._states):
+            self._drop(key)
+
+    def _drop(self, key: str) -> None:
+        state = self._states.pop(key, None)
+        if state is not None and not isinstance(state[0], bytearray):
+            state[0].close()
+
+    def _put_aside(self) -> bytearray | BinaryIO:
+        """The context's state, in a file of the folder (or in memory without one, or where that fails)."""
+        if self.folder is not None:
+            with contextlib.suppress(OSError):
+                return self._write_file()
+        return self.get_state()
+
+    def state_file(self, folder: Path) -> BinaryIO:
+        """The context's state in a new unlinked file of ``folder`` (written by llama.cpp through a memory
+        map of the file: no copy of it in this process's memory), at position 0; the caller closes it."""
+        return self._write_file(folder)
+
+    def _write_file(self, folder: Path | None = None) -> BinaryIO:
+        import llama_cpp
+
+        ctx = self.llama._ctx.ctx
+        size = int(llama_cpp.llama_state_get_size(ctx))
+        folder = folder or self.folder
+        assert folder is not None
+        folder.mkdir(parents=True, exist_ok=True)
+        # Unlinked at once: nothing to clean up, whatever ends the process; open while the state is kept.
+        f = tempfile.TemporaryFile(dir=folder)  # noqa: SIM115
+        try:
+            os.ftruncate(f.fileno(), size)
+            with mmap.mmap(f.fileno(), size) as mm:
+                view = (ctypes.c_uint8 * size).from_buffer(mm)
+                n = int(llama_cpp.llama_state_get_data(ctx, view, size))
+                del view  # the map closes only once no ctypes view of it is left
+            os.ftruncate(f.fileno(), n)
+        except BaseException:
+            f.close()
+            raise
+        return f
+
+    def _restore(self, state: bytearray | BinaryIO, ids: Sequence[int]) -> bool:
+        if isinstance(state, bytearray):
+            return self.set_state(state, ids)
+        try:
+            size = os.fstat(state.fileno()).st_size
+            mm = mmap.mmap(state.fileno(), size, access=mmap.ACCESS_COPY)  # private: reads share the page cache
+        except (OSError, ValueError):
+            return self.set_state(b"", ids)  # an empty state: evaluated from scratch
+        with mm:
+            return self.set_state(mm, ids)
 
     def get_state(self) -> bytearray:
         """The context's state (the KV cache of what it evaluated), written by llama.cpp straight
@@ -59,17 +129,25 @@ class PrefixStates:
         del buf[n:]  # no copy when the state fills its size (the ctypes view is gone by now)
         return buf
 
-    def set_state(self, data: bytes | bytearray, ids: Sequence[int]) -> bool:
-        """Restore a state from :meth:`get_state` that holds ``ids``; False (and an empty cache) if it does not fit."""
+    def set_state(self, data: bytes | bytearray | mmap.mmap | memoryview, ids: Sequence[int], offset: int = 0) -> bool:
+        """Restore a state from :meth:`get_state` that holds ``ids`` (``data`` from ``offset`` on); False
+        (and an empty cache) if it does not fit."""
         import llama_cpp
 
         llama = self.llama
+        size = len(data) - offset
         # The data's own buffer, not a copy of it: llama.cpp only reads it.
-        if isinstance(data, bytearray):
-            src: Any = (ctypes.c_uint8 * len(data)).from_buffer(data)
+        view: Any = None
+        if isinstance(data, bytes):
+            src: Any = ctypes.cast(ctypes.c_char_p(data[offset:] if offset else data), ctypes.POINTER(ctypes.c_uint8))
         else:
-            src = ctypes.cast(ctypes.c_char_p(bytes(data)), ctypes.POINTER(ctypes.c_uint8))
-        if len(ids) > llama.n_ctx() or llama_cpp.llama_state_set_data(llama._ctx.ctx, src, len(data)) != len(data):
+            src = view = (ctypes.c_uint8 * size).from_buffer(data, offset) if size > 0 else None
+        try:
+            fits = size > 0 and len(ids) <= llama.n_ctx()
+            fits = fits and llama_cpp.llama_state_set_data(llama._ctx.ctx, src, size) == size
+        finally:
+            del src, view  # a map closes only once no ctypes view of it is left
+        if not fits:
             llama.reset()  # a state that does not fit: evaluate from scratch
             llama._ctx.kv_cache_seq_rm(-1, 0, -1)
             return False

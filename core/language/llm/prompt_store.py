@@ -12,10 +12,13 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import mmap
 import os
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import BinaryIO
 
 from core.settings import CACHE_MAX_MB as CACHE_MAX_MB  # the default size, kept importable here
 from core.settings import settings
@@ -79,8 +82,9 @@ class PromptStore:
         h.update(json.dumps(list(map(int, tokens))).encode())
         return self.folder / f"{h.hexdigest()[:40]}.kv"
 
-    def save(self, tokens: Sequence[int], state: Callable[[], bytes]) -> bool:
-        """Keep ``state()`` (which holds exactly ``tokens``) unless it is kept already; True when written.
+    def save(self, tokens: Sequence[int], state: Callable[[], bytes | bytearray | BinaryIO]) -> bool:
+        """Keep ``state()`` (which holds exactly ``tokens``: its bytes, or a file of them at position 0,
+        which is closed here) unless it is kept already; True when written.
         A failure only costs time: the next run evaluates the prompt again."""
         path = self.path(tokens)
         if path.exists():
@@ -90,7 +94,13 @@ class PromptStore:
             ids = json.dumps(list(map(int, tokens))).encode()
             tmp = path.with_suffix(f".tmp{os.getpid()}")
             with open(tmp, "wb") as f:
-                f.write(self.MAGIC + len(ids).to_bytes(4, "little") + ids + state())
+                f.write(self.MAGIC + len(ids).to_bytes(4, "little") + ids)
+                data = state()
+                if isinstance(data, bytes | bytearray):
+                    f.write(data)  # apart from the header: no second copy of a state of ~15 MB
+                else:
+                    with data:
+                        shutil.copyfileobj(data, f, 1 << 20)  # through the page cache, 1 MB at a time
             os.replace(tmp, path)
         except OSError:
             with contextlib.suppress(OSError, UnboundLocalError):
@@ -99,23 +109,24 @@ class PromptStore:
         prune_prompt_cache(path.parent, prompt_cache_limit(), keep=path)
         return True
 
-    def load(self, tokens: Sequence[int], restore: Callable[[bytes, list[int]], bool]) -> bool:
-        """Give the kept state of ``tokens`` to ``restore(state, ids)``; a damaged file is removed.
+    def load(self, tokens: Sequence[int], restore: Callable[[mmap.mmap, list[int], int], bool]) -> bool:
+        """Give the kept state of ``tokens`` to ``restore(data, ids, offset)`` (the file's memory map and
+        where the state starts in it: read from the page cache, not copied); a damaged file is removed.
         True when a state was restored."""
         path = self.path(tokens)
         if not path.is_file():
             return False
         try:
-            blob = path.read_bytes()
-            head = len(self.MAGIC)
-            if blob[:head] != self.MAGIC:
-                raise ValueError("not a prompt state")
-            n = int.from_bytes(blob[head : head + 4], "little")
-            ids = json.loads(blob[head + 4 : head + 4 + n])
-            if ids != list(map(int, tokens)):
-                raise ValueError("another prompt")
-            if not restore(blob[head + 4 + n :], ids):
-                raise ValueError("a state this context cannot take")
+            with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY) as blob:
+                head = len(self.MAGIC)
+                if blob[:head] != self.MAGIC:
+                    raise ValueError("not a prompt state")
+                n = int.from_bytes(blob[head : head + 4], "little")
+                ids = json.loads(blob[head + 4 : head + 4 + n])
+                if ids != list(map(int, tokens)):
+                    raise ValueError("another prompt")
+                if not restore(blob, ids, head + 4 + n):
+                    raise ValueError("a state this context cannot take")
         except (OSError, ValueError):
             with contextlib.suppress(OSError):
                 path.unlink()

@@ -27,7 +27,7 @@ from scipy.special import erf
 from threadpoolctl import ThreadpoolController
 
 from core.errors import MentalistError
-from core.language.semantic.tables import mapped_safetensors, release
+from core.language.semantic.tables import mapped_safetensors, read_tensors, release
 
 log = logging.getLogger(__name__)
 
@@ -83,9 +83,12 @@ class MiniLM:
         self.layers = []
         for i in range(int(config["num_hidden_layers"])):
             p = f"encoder.layer.{i}."
+            # A layer's tensors, each read whole once, come by plain reads (tables.read_tensors), a layer
+            # at a time: through the map they sat in the RSS beside their copies (~30 MB at the peak).
+            layer = read_tensors(folder / "model.safetensors", [n for n in w if n.startswith(p)])
 
-            def g(name: str, p: str = p) -> np.ndarray:
-                return w[p + name]
+            def g(name: str, p: str = p, layer: dict[str, np.ndarray] = layer) -> np.ndarray:
+                return layer[p + name]
 
             # Q, K and V as one (D, 3D) matrix: one matmul instead of three; weights transposed once here.
             qkv = np.concatenate(
@@ -108,7 +111,7 @@ class MiniLM:
                     (g("output.LayerNorm.weight"), g("output.LayerNorm.bias")),
                 )
             )
-        release(w)  # the pages read for those copies leave this process (the tables fault back in as used)
+        release(w)  # pages read for the small tensors leave this process (the tables fault back in as used)
         self.tokenizer = Tokenizer.from_file(str(folder / "tokenizer.json"))
         self.tokenizer.enable_truncation(MAX_TOKENS)
         self.tokenizer.enable_padding(pad_id=int(config.get("pad_token_id", 0)))

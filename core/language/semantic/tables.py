@@ -38,6 +38,25 @@ def mapped_safetensors(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+def read_tensors(path: Path, names: list[str]) -> dict[str, np.ndarray]:
+    """Tensors of a safetensors file read into fresh arrays with plain file reads: the same values as
+    the map's, without mapping the file's pages into this process (a one-off pass over a map leaves
+    them in its RSS until :func:`release`, beside the copies made from them)."""
+    with open(path, "rb") as f:
+        size = int.from_bytes(f.read(8), "little")
+        header = json.loads(f.read(size))
+        out = {}
+        for name in names:
+            info = header[name]
+            begin, end = info["data_offsets"]
+            arr = np.empty(info["shape"], dtype=np.dtype(_DTYPES[info["dtype"]]).newbyteorder("<"))
+            f.seek(8 + size + begin)
+            if f.readinto(memoryview(arr).cast("B")) != end - begin:
+                raise ValueError(f"{path}: tensor {name} is cut short")
+            out[name] = arr
+    return out
+
+
 def release(tensors: dict[str, np.ndarray]) -> None:
     """Drop the resident pages of the memory map behind ``tensors`` from this process (MADV_DONTNEED
     on a read-only file map: the next read faults a page in again from the page cache)."""
