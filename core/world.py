@@ -17,6 +17,7 @@ import re
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import cache
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any
@@ -185,8 +186,16 @@ _LOADED: dict[str, World] = {}
 
 
 def world_named(name: str) -> World:
-    """The world called ``name``: the one this process loaded last by that name, else the shipped one."""
-    return _LOADED[name] if name in _LOADED else load_world(name)
+    """The world called ``name``: the shipped one, else the one this process loaded last by that name
+    (a world file given by its path)."""
+    if name in _LOADED and name not in world_names():
+        return _LOADED[name]
+    return _shipped(name)
+
+
+@cache
+def _shipped(name: str) -> World:
+    return load_world(name)
 
 
 def read_toml(path: Path, error: type[Exception], what: str) -> dict[str, Any]:

@@ -27,7 +27,7 @@ from core.nav.costmap import Costmap
 from core.nav.navigator import Navigator
 from core.nav.planner import GridPlanner, PlanningError
 from core.stimuli.study.design import load_study
-from core.world import Pose2D, WorldError, load_world, parse_world, read_toml, world_names
+from core.world import Pose2D, WorldError, load_world, parse_world, read_toml, world_named, world_names
 from tests.unit.language.test_fact_parity import DECISIONS, MOMENTS
 
 # Italian words spelled as English ones (a, in, no, so, me, serve, robot, ...): allowed in both.
@@ -150,6 +150,8 @@ def test_a_world_without_an_italian_name_for_a_place_is_refused_in_one_line(tmp_
     assert "names.it" in str(bad.value) and "\n" not in str(bad.value)
     # English needs no table: the world's own names
     assert load_world(world).check_names("en")["fridge"] == "refrigerator"
+    # a world file of the same name loaded from elsewhere does not replace the shipped one's names
+    assert world_named("small_house").names_in("it")["fridge"] == "il frigorifero"
 
 
 def test_the_italian_guard_refuses_english_swapped_pairs_and_other_places() -> None:
