@@ -4,14 +4,15 @@ The camera rides on the robot, so the world it sees never moves: the light of ev
 with soft shadows, a sky and ground ambient, ambient occlusion near walls and furniture) is
 computed once per world into a light map (:class:`Scene`, see :mod:`core.sim.scene` for the quads
 and their atlas), and each frame is one textured rasterisation of the static scene multiplied by
-that light, with an FXAA pass over the edges. The GL context is headless EGL
+that light, with FXAA over the edges (an edge pass, then the filter on the marked pixels only). The
+frame comes back top row first, straight into the returned array. The GL context is headless EGL
 (``moderngl.create_standalone_context(backend="egl")``): Mesa's llvmpipe on a machine without a GPU,
 the GPU's driver where there is one.
 
 The same world, light and camera give the same bytes: the bake and the frame are fixed programs
 over fixed inputs, with no time, no random numbers and no state carried between frames.
 ``BAKE_VERSION`` names this look in the manifests (:func:`version`); change it when the light or
-the shaders change.
+the frames' bytes change (a shader change that keeps every byte, as the two-pass FXAA, keeps it).
 """
 
 from __future__ import annotations
