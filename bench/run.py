@@ -14,15 +14,17 @@ from collections.abc import Callable
 from pathlib import Path
 
 from bench.figures import Figure, figure
-from core.nav.costmap import Costmap
-from core.nav.planner import GridPlanner
-from core.nav.robot import Robot, RobotConfig
-from core.sim.simulator import PHYSICS_HZ, Simulator
 from core.world import load_world
+
+# The simulator's and the navigation's modules (pybullet, scipy.ndimage: ~55 MB) are imported by the
+# benchmarks that use them, not here: the language group's peak RSS is the language layers'.
 
 
 def bench_sim(quick: bool = False) -> list[Figure]:
     """Physics-only speed against the full stack (sim + lidar + localization + planner + controller)."""
+    from core.nav.robot import Robot, RobotConfig
+    from core.sim.simulator import PHYSICS_HZ, Simulator
+
     world = load_world("bookstore")
     steps = PHYSICS_HZ * (10 if quick else 30)
     with Simulator(world) as sim:
@@ -52,6 +54,9 @@ def bench_sim(quick: bool = False) -> list[Figure]:
 
 def bench_planner(quick: bool = False) -> list[Figure]:
     """Plan time between every pair of waypoints (and the spawn), both worlds."""
+    from core.nav.costmap import Costmap
+    from core.nav.planner import GridPlanner
+
     times: list[float] = []
     for name in ("bookstore", "small_house"):
         world = load_world(name)
