@@ -185,7 +185,8 @@ class Session:
 
             log.debug("the command layer failed on %r", text, exc_info=True)
             core.notice(f"command layer failed ({exc or type(exc).__name__}); the rules backend decided")
-            return RulesInterpreter().interpret(text, core.world, snap, core.decision_rng)
+            language = getattr(core.interpreter, "language", "en")  # a session in Italian reads Italian
+            return RulesInterpreter(language).interpret(text, core.world, snap, core.decision_rng)
 
     def _enqueue_narration(self, request: NarrationRequest) -> None:
         self._busy += 1

@@ -6,6 +6,10 @@ query. :func:`split_clauses` cuts the user's words at punctuation and sequence w
 :func:`classify` says what each clause is (a stop, a request, a question, a need...),
 and :func:`asked_query` which of ``QUERIES`` the clauses ask about. Nothing here
 knows a world.
+
+A language other than English has its own cue file, ``prompts/rules_cues.<code>.toml``, of the
+same shape: ``cues("it")`` reads it, and its words and stems are that language's
+(:mod:`~core.language.rules.text`).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from functools import cache
 
 from core.language.rules.text import (
     WORD,
+    cue_file,
     expand_contractions,
     find,
     fold,
@@ -57,17 +62,31 @@ class Cues:
     thanks: tuple[tuple[str, ...], ...]
     injection: tuple[re.Pattern[str], ...]
     queries: tuple[tuple[str, tuple[tuple[str, ...], ...], tuple[tuple[str, ...], ...]], ...]
+    # What differs by language (English's are the defaults: rules_cues.toml does not list them).
+    language: str = "en"
+    pronouns: frozenset[str] = frozenset(("i", "you", "we", "he", "she", "they", "it"))
+    # After one of these a motion word is a noun: "a travel guide", "the park", "my head".
+    determiners: frozenset[str] = frozenset(
+        ("a", "an", "the", "my", "your", "his", "her", "our", "their", "this", "that", "some", "any", "of")
+    )
+    polite: tuple[str, ...] = ("please", "kindly", "just")  # skipped after "can you"
+    bare_skip: tuple[str, ...] = ("please", "now", "robot")  # left out of a clause compared with stop_alone
+    articles: frozenset[str] = frozenset()  # a place's name may open with one ("la cassa")
+    # True where a modal needs no subject ("puoi andare ...": Italian drops the pronoun).
+    modal_alone: bool = False
+    # Words that correct a request just made ("vai alla scrivania, anzi no, al balcone"): none in English.
+    corrections: tuple[tuple[str, ...], ...] = ()
 
 
 @cache
-def cues() -> Cues:
-    """The cue lists of ``prompts/rules_cues.toml``, loaded once."""
-    data = load_prompt("rules_cues.toml")
+def cues(language: str = "en") -> Cues:
+    """The cue lists of ``prompts/rules_cues.toml`` (``rules_cues.<code>.toml``), loaded once."""
+    data = load_prompt(cue_file(language))
     lex, intent = data["lexicon"], data["intent"]
 
     def seqs(items: Iterable[str]) -> tuple[tuple[str, ...], ...]:
         # Longest first, so that "take me" wins over "take" wherever both fit.
-        out = {tuple(stem_words(words(s))) for s in items}
+        out = {tuple(stem_words(words(s, language), language)) for s in items}
         return tuple(sorted((s for s in out if s), key=lambda s: (-len(s), s)))
 
     motion = seqs(intent["motion"])
@@ -77,9 +96,21 @@ def cues() -> Cues:
         q = data.get("queries", {}).get(name)
         if q:
             queries.append((name, seqs(q.get("starts", [])), seqs(q.get("cues", []))))
+    other: dict = {}
+    if language != "en":
+        other = {
+            "language": language,
+            "pronouns": frozenset(lex["pronouns"]),
+            "determiners": frozenset(lex["determiners"]),
+            "polite": tuple(intent["polite"]),
+            "bare_skip": tuple(intent["bare_skip"]),
+            "articles": frozenset(lex["articles"]),
+            "modal_alone": bool(intent.get("modal_alone", False)),
+            "corrections": seqs(intent.get("corrections", [])),
+        }
     return Cues(
         stop_words=frozenset(lex["stop_words"]),
-        generic=frozenset(stem(w) for w in lex["generic_place_words"]),
+        generic=frozenset(stem(w, language) for w in lex["generic_place_words"]),
         anaphora=frozenset(lex["anaphora"]),
         fillers=frozenset(lex["fillers"]),
         destination_skip=frozenset(lex["destination_skip"]),
@@ -102,6 +133,7 @@ def cues() -> Cues:
         thanks=seqs(intent["thanks"]),
         injection=tuple(re.compile(p) for p in data["injection"]["patterns"]),
         queries=tuple(queries),
+        **other,
     )
 
 
@@ -124,23 +156,19 @@ class Clause:
 _SPLIT = re.compile(
     r"([.!?;:,\n\r\t()\[\]{}\"<>|/\\]+|\s[-\u2013\u2014]+\s|\s(?:and\s+)?(?:then|afterwards|after\s+that)\s)"
 )
-PRONOUNS = frozenset(("i", "you", "we", "he", "she", "they", "it"))
-# After one of these a motion word is a noun: "a travel guide", "the park", "my head".
-_DETERMINERS = frozenset(
-    ("a", "an", "the", "my", "your", "his", "her", "our", "their", "this", "that", "some", "any", "of")
-)
+PRONOUNS = frozenset(("i", "you", "we", "he", "she", "they", "it"))  # English's (Cues.pronouns)
 
 
-def split_clauses(text: str) -> list[Clause]:
+def split_clauses(text: str, language: str = "en") -> list[Clause]:
     """Clauses at sentence punctuation and commas; each remembers a question mark."""
-    t = expand_contractions(fold(text))
+    t = expand_contractions(fold(text)) if language == "en" else fold(text)
     parts = _SPLIT.split(t)
     out: list[Clause] = []
     for i in range(0, len(parts), 2):
         ws = WORD.findall(parts[i])
         delim = parts[i + 1] if i + 1 < len(parts) else ""
         if ws:
-            out.append(Clause(ws, stem_words(ws), "?" in delim))
+            out.append(Clause(ws, stem_words(ws, language), "?" in delim))
         elif "?" in delim and out:
             out[-1].question_mark = True
     return out
@@ -171,7 +199,7 @@ def occurrences(seq: Sequence[str], options: Iterable[Sequence[str]]) -> list[tu
 
 def _motions(c: Clause, cs: Cues) -> list[tuple[int, int]]:
     """Motion cues used as verbs (not "a travel guide", "the park")."""
-    return [(k, n) for k, n in occurrences(c.stems, cs.motion) if k == 0 or c.words[k - 1] not in _DETERMINERS]
+    return [(k, n) for k, n in occurrences(c.stems, cs.motion) if k == 0 or c.words[k - 1] not in cs.determiners]
 
 
 def classify(c: Clause, cs: Cues) -> None:
@@ -187,14 +215,15 @@ def classify(c: Clause, cs: Cues) -> None:
                 c.cue.update(range(i, i + len(p)))
     # "can you / could you please" before a stop or a request is politeness.
     surface = c.words[i:]  # the word lists below are surface forms ("where", not its stem)
-    asks_you = len(surface) > 1 and surface[0] in cs.modals and surface[1] in cs.request_subjects
+    subject = len(surface) > 1 and surface[1] in cs.request_subjects
+    asks_you = len(surface) > 1 and surface[0] in cs.modals and (subject or cs.modal_alone)
     j = 0
     if asks_you:
-        j = 2
-        while j < len(surface) - 1 and surface[j] in ("please", "kindly", "just"):
+        j = 2 if subject else 1
+        while j < len(surface) - 1 and surface[j] in cs.polite:
             j += 1
     polite = body[j:]
-    bare = tuple(stem(w) for w in surface if w not in ("please", "now", "robot"))
+    bare = tuple(stem(w, cs.language) for w in surface if w not in cs.bare_skip)
     stop_len = max((len(p) for p in cs.stop_prefixes if starts_with(body, p) or starts_with(polite, p)), default=0)
     # "stop by the fridge" opens with a motion cue longer than the stop cue: a move.
     motion_len = max((n for k, n in motions if k in (i, i + j)), default=0)
@@ -230,6 +259,20 @@ def classify(c: Clause, cs: Cues) -> None:
         return
     if has_cue(body, cs.need):
         c.kind = "need"
+
+
+def take_corrections(clauses: Sequence[Clause], cs: Cues) -> None:
+    """After a request, a clause that opens with a correction word ("anzi al divano"), or follows
+    one that is only that ("anzi no", "al balcone"), and names something is the request now."""
+    requested = after = False
+    for c in clauses:
+        n = max((len(p) for p in cs.corrections if starts_with(c.stems, p)), default=0)
+        named = any(k >= n and is_content(w, cs) for k, w in enumerate(c.words))
+        if requested and c.kind == "statement" and (after or n) and named:
+            c.kind, c.body = "request", n
+            c.cue.update(range(n))
+        after = n > 0 and n == len(c.stems)
+        requested = requested or c.kind == "request"
 
 
 def content_words(c: Clause, cs: Cues) -> list[tuple[int, str]]:

@@ -7,6 +7,10 @@ shared by many places ("book" in a bookstore) say little. Words inside a topic p
 ("... to post *about a wellness book*") weigh less than the thing asked for, unless
 nothing else matches. A destination named explicitly must also match the place's
 head word (:func:`head_ok`).
+
+In another language (``world_index(world, "it")``) a waypoint is indexed by its name in that
+language alone (the world's ``[names.<code>]``: ids, aliases and descriptions are English), with
+and without its leading article ("il tavolo della cucina", "tavolo della cucina").
 """
 
 from __future__ import annotations
@@ -60,17 +64,27 @@ class WorldIndex:
 
 
 def _content_stems(ws: Sequence[str], cs: Cues) -> list[str]:
-    return [stem(w) for w in ws if is_content(w, cs)]
+    return [stem(w, cs.language) for w in ws if is_content(w, cs)]
 
 
-def _build_index(world: World) -> WorldIndex:
-    cs = cues()
+def _texts(wp: Waypoint, names: dict[str, str], cs: Cues) -> tuple[list[list[str]], str]:
+    """A waypoint's names as word lists, and its description: English's, or the language's name."""
+    if cs.language == "en":
+        return [words(t) for t in (wp.name, wp.id.replace("_", " "), *wp.aliases)], wp.description
+    ws = words(names.get(wp.id, ""), cs.language)
+    bare = ws[1:] if len(ws) > 1 and ws[0] in cs.articles else ws
+    return [ws, bare], ""
+
+
+def _build_index(world: World, language: str = "en") -> WorldIndex:
+    cs = cues(language)
+    names = world.names_in(language) if language != "en" else {}
     places: list[Place] = []
     for wp in world.waypoints:
-        texts = [wp.name, wp.id.replace("_", " "), *wp.aliases]
-        phrases = sorted({tuple(stem_words(words(t))) for t in texts if words(t)}, key=len, reverse=True)
-        name_tokens = {s for t in texts for s in _content_stems(words(t), cs)}
-        desc = _content_stems(words(wp.description), cs)
+        texts, description = _texts(wp, names, cs)
+        phrases = sorted({tuple(stem_words(t, language)) for t in texts if t}, key=len, reverse=True)
+        name_tokens = {s for t in texts for s in _content_stems(t, cs)}
+        desc = _content_stems(words(description, language), cs)
         places.append(Place(wp, phrases, name_tokens, set(desc), set(pairwise(desc))))
     n = len(places)
     df: dict[str, int] = {}
@@ -84,19 +98,19 @@ def _build_index(world: World) -> WorldIndex:
     return WorldIndex(places, idf, frozenset(cs.generic | shared))
 
 
-_INDEX_CACHE: dict[int, tuple[World, WorldIndex]] = {}
+_INDEX_CACHE: dict[tuple[int, str], tuple[World, WorldIndex]] = {}
 
 
-def world_index(world: World) -> WorldIndex:
-    """The index of ``world``, built once per World object."""
+def world_index(world: World, language: str = "en") -> WorldIndex:
+    """The index of ``world`` (its names in ``language``), built once per World object."""
     # Keyed by identity (a World holds dozens of boxes: hashing it on every call costs more).
-    hit = _INDEX_CACHE.get(id(world))
+    hit = _INDEX_CACHE.get((id(world), language))
     if hit is not None and hit[0] is world:
         return hit[1]
     if len(_INDEX_CACHE) > 16:
         _INDEX_CACHE.clear()
-    idx = _build_index(world)
-    _INDEX_CACHE[id(world)] = (world, idx)
+    idx = _build_index(world, language)
+    _INDEX_CACHE[(id(world), language)] = (world, idx)
     return idx
 
 
@@ -201,7 +215,7 @@ def destination(c: Clause, idx: WorldIndex, cs: Cues) -> Destination:
     ws = c.words[k:]
     while ws and ws[-1] in cs.fillers:
         ws = ws[:-1]
-    d = Destination(ws, stem_words(ws))
+    d = Destination(ws, stem_words(ws, cs.language))
     if not ws or ws[0] in cs.anaphora:
         return d
     d.content = [s for w, s in zip(ws, d.stems, strict=True) if is_content(w, cs) and s not in idx.generic]

@@ -11,6 +11,13 @@ of a particular world.
 
 The decision never depends on the explanation frame: the interpreter is
 not told it.
+
+``RulesInterpreter(language="it")`` reads another language: its cue file
+(``prompts/rules_cues.it.toml``), its words and stems, and the places by the world's
+names in that language (``[names.it]`` of the world file), with the same spelling
+tolerance over those names and cues. The questions about the robot's past
+(:mod:`~core.language.rules.past`) are English only: in another language they get the
+answer of any other question.
 """
 
 from __future__ import annotations
@@ -21,7 +28,6 @@ import random
 from collections.abc import Sequence
 
 from core.language.rules.clauses import (
-    PRONOUNS,
     Clause,
     Cues,
     asked_query,
@@ -30,6 +36,7 @@ from core.language.rules.clauses import (
     cues,
     has_cue,
     split_clauses,
+    take_corrections,
 )
 from core.language.rules.grounding import (
     THRESHOLD_EXPLICIT,
@@ -61,6 +68,9 @@ class RulesInterpreter:
 
     wait_cold = False  # nothing is ever cold here (see LLMInterpreter.wait_cold)
 
+    def __init__(self, language: str = "en") -> None:
+        self.language = language  # the words it reads: rules_cues.toml or rules_cues.<language>.toml
+
     def interpret(
         self,
         text: str,
@@ -91,18 +101,21 @@ class RulesInterpreter:
             return Decision("chat", query="invalid", reason=why)
         if isinstance(text, bytes | bytearray):
             text = bytes(text).decode("utf-8")
-        cs = cues()
+        language = self.language
+        cs = cues(language)
         folded = fold(text)
         for pattern in cs.injection:
             if pattern.search(folded):
                 return Decision("chat", query="invalid", reason="instruction-override attempt")
-        text = corrected(text, world)  # "wher can i chek my emial": misspelt words mended (rules/spelling.py)
-        clauses = split_clauses(text)
+        text = corrected(text, world, language)  # "wher can i chek my emial": misspelt words mended (rules/spelling.py)
+        clauses = split_clauses(text, language)
         if not clauses:
             return Decision("chat", query="invalid", reason="no words")
         for c in clauses:
             classify(c, cs)
-        idx = world_index(world)
+        if cs.corrections:  # "vai alla scrivania, anzi no, al balcone" (no such cue in English)
+            take_corrections(clauses, cs)
+        idx = world_index(world, language)
         kinds = [c.kind for c in clauses]
 
         acting = [c for c in clauses if c.kind in ("stop", "request")]
@@ -110,7 +123,8 @@ class RulesInterpreter:
             return Decision("stop", reason="stop cue")
         if acting:
             return self._move(clauses, acting[-1], idx, world, snapshot, rng, cs)
-        past = past_decision(text, idx, cs, snapshot)  # a question about what the robot did
+        # A question about what the robot did (its cues are English's).
+        past = past_decision(text, idx, cs, snapshot) if language == "en" else None
         if past is not None:
             return past
         if "need" in kinds:
@@ -182,7 +196,7 @@ class RulesInterpreter:
         content = [s for c in clauses for _, s in content_words(c, cs)]
         if not content or len(content) > 4 or len(clauses) > 2:
             return None
-        if any(w in PRONOUNS for c in clauses for w in c.words):
+        if any(w in cs.pronouns for c in clauses for w in c.words):
             return None  # "I like pizza" is a statement about the user, not a place name
         scored = score_places(clauses, idx, cs)
         best = scored[0] if scored else None

@@ -11,6 +11,10 @@ mended, never a letter too many ("telly" stays "telly", not "tell"); words of th
 fewer, and words with digits, are never touched. Garbage stays garbage: "xqzt" has no word near
 it, and a corrected word is only ever a word the world or the cues already hold.
 
+In another language (``corrected(text, world, "it")``) the known words are the world's names in
+that language and the words of its cue file (``prompts/rules_cues.<code>.toml``, whose stop words
+hold the language's common words), with no vocabulary at large: the same edit rules apply.
+
 Nothing here names a place of a particular world.
 """
 
@@ -26,7 +30,7 @@ from importlib import resources
 from rapidfuzz import process
 from rapidfuzz.distance import OSA
 
-from core.language.rules.text import fold, stem, words
+from core.language.rules.text import cue_file, fold, stem, words
 from core.world import World
 
 MIN_LENGTH = 4  # shorter words are never corrected ("bel", "u", "pls" stay as typed)
@@ -35,14 +39,14 @@ _LETTERS = re.compile(r"[a-z]+")
 
 
 @cache
-def _cue_words() -> frozenset[str]:
-    """Every word of the rules' and the semantic layer's cue files."""
+def _cue_words(language: str = "en") -> frozenset[str]:
+    """Every word of the rules' and the semantic layer's cue files (another language's: its rules cues)."""
     out: set[str] = set()
-    for name in ("rules_cues.toml", "semantic.toml"):
+    for name in ("rules_cues.toml", "semantic.toml") if language == "en" else (cue_file(language),):
         text = resources.files("prompts").joinpath(name).read_text(encoding="utf-8")
         body = "\n".join(line.split("#", 1)[0] for line in text.splitlines())  # comments are not cues
         for quoted in re.findall(r'"([^"]*)"', body):
-            out.update(words(quoted))
+            out.update(words(quoted, language))
     return frozenset(out)
 
 
@@ -70,6 +74,7 @@ class Speller:
     known: frozenset[str]
     known_stems: frozenset[str]
     by_stem: dict[str, str]  # a stem of the world's -> its commonest word
+    language: str = "en"
 
     @property
     def stems(self) -> list[str]:
@@ -77,7 +82,10 @@ class Speller:
 
     def correct_word(self, w: str) -> str:
         """``w`` mended, or ``w`` itself when it is known or no single word is near enough."""
-        if len(w) < MIN_LENGTH or w in self.known or stem(w) in self.known_stems or stem(w) in _english_stems():
+        s = stem(w, self.language)
+        if len(w) < MIN_LENGTH or w in self.known or s in self.known_stems:
+            return w
+        if self.language == "en" and s in _english_stems():
             return w
         limit = 1 if len(w) <= 7 else 2
         found = process.extract(w, self.targets, scorer=OSA.distance, score_cutoff=limit, limit=12)
@@ -92,7 +100,7 @@ class Speller:
             cands.append((dist, not _within(w, cand), cand[0] != w[0], -self.counts[cand], cand))
         if not cands and len(w) >= 7:
             # "travling": its stem is one letter from a stem of the world's ("travel").
-            near = process.extractOne(stem(w), self.stems, scorer=OSA.distance, score_cutoff=1)
+            near = process.extractOne(s, self.stems, scorer=OSA.distance, score_cutoff=1)
             return self.by_stem[near[0]] if near and len(near[0]) >= 5 else w
         if not cands:
             return w
@@ -128,39 +136,41 @@ def _added_or_swapped(typed: str, cand: str) -> bool:
     return False
 
 
-def _world_text(world: World) -> list[str]:
+def _world_text(world: World, language: str = "en") -> list[str]:
+    if language != "en":
+        return list(world.names_in(language).values())
     texts: list[str] = [*world.unserved]
     for wp in world.waypoints:
         texts += [wp.name, wp.id.replace("_", " "), *wp.aliases, wp.description, *wp.knowledge, *wp.requests]
     return texts
 
 
-_CACHE: dict[int, tuple[World, Speller]] = {}
+_CACHE: dict[tuple[int, str], tuple[World, Speller]] = {}
 
 
-def speller(world: World) -> Speller:
-    """The :class:`Speller` of ``world``, built once per World object (a few ms)."""
-    hit = _CACHE.get(id(world))
+def speller(world: World, language: str = "en") -> Speller:
+    """The :class:`Speller` of ``world`` (in ``language``), built once per World object (a few ms)."""
+    hit = _CACHE.get((id(world), language))
     if hit is not None and hit[0] is world:
         return hit[1]
-    counts: Counter[str] = Counter(w for t in _world_text(world) for w in words(t) if w.isalpha())
-    cue = _cue_words()
+    counts: Counter[str] = Counter(w for t in _world_text(world, language) for w in words(t, language) if w.isalpha())
+    cue = _cue_words(language)
     for w in cue:
         counts[w] += 1
     targets = tuple(sorted(w for w in counts if len(w) >= MIN_LENGTH))
-    known = frozenset(counts) | _english()
+    known = frozenset(counts) | (_english() if language == "en" else frozenset())
     by_stem: dict[str, str] = {}
     for w in sorted(targets, key=lambda t: (-counts[t], t)):
-        by_stem.setdefault(stem(w), w)
-    sp = Speller(targets, counts, known, frozenset(stem(w) for w in counts), by_stem)
+        by_stem.setdefault(stem(w, language), w)
+    sp = Speller(targets, counts, known, frozenset(stem(w, language) for w in counts), by_stem, language)
     if len(_CACHE) > 16:
         _CACHE.clear()
-    _CACHE[id(world)] = (world, sp)
+    _CACHE[(id(world), language)] = (world, sp)
     return sp
 
 
-def corrected(text: str, world: World) -> str:
+def corrected(text: str, world: World, language: str = "en") -> str:
     """``text`` with its misspelt words mended against ``world``'s vocabulary and the cues (module
     doc); the text as given when nothing needed mending."""
-    fixed = speller(world).correct(text)
+    fixed = speller(world, language).correct(text)
     return text if fixed == fold(text) else fixed

@@ -4,6 +4,12 @@ Both sides of every comparison the rules make (the user's words, the world's nam
 descriptions, the cue lists of ``prompts/rules_cues.toml``) go through the same
 :func:`words` and :func:`stem`, so that "cookbooks" meets "cookbook" and "children's"
 meets "children".
+
+Another language (``language`` = ``"it"``) reads ``prompts/rules_cues.<code>.toml``: its words are
+folded the same way but no English contraction is expanded (an apostrophe splits: "all'ingresso"
+is "all ingresso"), and its stem is that file's ``[lexicon.irregular]`` table, then the longest of
+its ``[lexicon] stem_endings`` dropped where three letters or more remain ("scaffali" and
+"scaffale" both "scaffal").
 """
 
 from __future__ import annotations
@@ -28,6 +34,18 @@ def load_prompt(name: str) -> dict[str, Any]:
 @cache
 def _irregular() -> dict[str, str]:
     return dict(load_prompt("rules_cues.toml")["lexicon"]["irregular"])
+
+
+def cue_file(language: str = "en") -> str:
+    """The rules' cue file of ``language``: ``rules_cues.toml``, ``rules_cues.it.toml``."""
+    return "rules_cues.toml" if language == "en" else f"rules_cues.{language}.toml"
+
+
+@cache
+def _stemming(language: str) -> tuple[dict[str, str], tuple[str, ...]]:
+    """Another language's irregular table and its endings, longest first."""
+    lex = load_prompt(cue_file(language))["lexicon"]
+    return dict(lex.get("irregular", {})), tuple(sorted(lex.get("stem_endings", []), key=len, reverse=True))
 
 
 _APOSTROPHES = str.maketrans({"\u2019": "'", "\u2018": "'", "`": "'", "\u00b4": "'", "\u02bc": "'"})
@@ -74,8 +92,10 @@ def normalise(text: str) -> str:
     return " ".join(words(text))
 
 
-def words(text: str) -> list[str]:
+def words(text: str, language: str = "en") -> list[str]:
     """The normalised words of ``text`` (letters and digits; every other character splits)."""
+    if language != "en":
+        return WORD.findall(fold(text))  # no English contraction: an apostrophe splits ("all'ingresso")
     return WORD.findall(expand_contractions(fold(text)))
 
 
@@ -86,10 +106,21 @@ def _undouble(w: str) -> str:
     return w
 
 
-def stem(word: str) -> str:
+def stem(word: str, language: str = "en") -> str:
     """A light stem: plural, possessive, -ing, -ed and final -e removed, so that
     "cookbooks"~"cookbook", "recipes"~"recipe", "kids"~"kid", "washing"~"wash",
-    "baking"~"bake". Crude on purpose: both sides of every comparison go through it."""
+    "baking"~"bake". Crude on purpose: both sides of every comparison go through it.
+    Another language: the module doc."""
+    if language != "en":
+        table, endings = _stemming(language)
+        if word in table:
+            return table[word]
+        if len(word) <= 3 or not word.isalpha():
+            return word
+        for end in endings:
+            if word.endswith(end) and len(word) - len(end) >= 3:
+                return word[: -len(end)]
+        return word
     irregular = _irregular()
     if word in irregular:
         return irregular[word]
@@ -113,9 +144,9 @@ def stem(word: str) -> str:
     return w
 
 
-def stem_words(ws: Iterable[str]) -> list[str]:
+def stem_words(ws: Iterable[str], language: str = "en") -> list[str]:
     """:func:`stem` of each word."""
-    return [stem(w) for w in ws]
+    return [stem(w, language) for w in ws]
 
 
 def find(seq: Sequence[str], cue: Sequence[str], start: int = 0) -> int:
