@@ -3,7 +3,8 @@
 A language is data: for a code other than English, ``prompts/phrasings.<code>.toml`` (the
 robot's lines), ``prompts/frames.<code>.toml`` (the audit's lexicons),
 ``prompts/llm_narrator_<frame>.<code>.txt`` and ``prompts/llm.<code>.toml`` (the model
-narrator's prompts, facts and leads) and
+narrator's prompts, facts and leads), ``prompts/rules_cues.<code>.toml`` (what the
+command layer reads: the rules interpreter's cues in the language) and
 ``instruments/default.<code>.toml`` (the measures and the pages' texts) and
 ``web/locales/<code>.toml`` (the pages' own words: buttons, labels). English is the files
 without a code (and ``web/locales/en.toml``).
@@ -62,6 +63,8 @@ def language_files(language: str) -> dict[str, Path]:
         names[f"prompts/{name}"] = ("prompts", name)
     if language != DEFAULT:  # the model narrator's facts and leads (English has them in prompts/llm.toml)
         names[f"prompts/{suffixed('llm.toml', language)}"] = ("prompts", suffixed("llm.toml", language))
+        # The command layer's cues (the rules interpreter in the language; English's are not a study's words).
+        names[f"prompts/{suffixed('rules_cues.toml', language)}"] = ("prompts", suffixed("rules_cues.toml", language))
     # The participant pages' own words (data of the web package, read as a file: nothing of it is imported).
     names[f"web/locales/{language}.toml"] = ("web", f"locales/{language}.toml")
     return {rel: _data(package, name) for rel, (package, name) in names.items()}

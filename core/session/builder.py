@@ -58,17 +58,23 @@ class SessionConfig:
     probe_renderer: bool = True
     # Added to the recording's metadata: a study's pseudonymous participant and assigned frame.
     metadata: tuple[tuple[str, str], ...] = ()
-    # The robot's language (core.language.locale): another than English is said by the rules
-    # narrator's phrasings in it (prompts/phrasings.<language>.toml), whatever the interpreter.
+    # The robot's language (core.language.locale): another than English is said by the narrator in it
+    # (the rules' phrasings.<language>.toml or the model's prompts), and the user's words are read by
+    # the rules interpreter in it (prompts/rules_cues.<language>.toml), whatever the backend.
     language: str = "en"
 
 
 def _speak(backend: LanguageBackend, language: str) -> None:
-    """The backend's narrator in ``language``: the model's prompts of that language, or the rules' phrasings."""
+    """The backend's narrator in ``language``: the model's prompts of that language, or the rules' phrasings;
+    and its command layer the rules interpreter in ``language``, whatever the backend (a model's command
+    prompt and the semantic layer read English)."""
     from core.language.locale import check_language
+    from core.language.rules.interpreter import RulesInterpreter
 
     backend.narrator = backend.narrator.in_language(check_language(language))  # type: ignore[misc]
+    backend.interpreter = RulesInterpreter(language)
     backend.notes.append(f"the robot speaks {language}: prompts/*.{language}.* (its prompts, phrasings and lexicons)")
+    backend.notes.append(f"commands are read in {language} by the rules (prompts/rules_cues.{language}.toml)")
 
 
 def build_session(config: SessionConfig, backend: LanguageBackend | None = None) -> Session:

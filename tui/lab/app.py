@@ -156,9 +156,12 @@ class LabApp(MentalistApp, inherit_bindings=False):
         session.core.subscribe(self._on_core_event)
         session.start()
         self.sub_title = ""
-        places = ", ".join(w.name for w in self.world.waypoints[:6])
+        # The places by their names in the study's language: the command layer reads that language.
+        names = self.world.names_in(self.language) if self.language != "en" else {}
+        named = [names.get(w.id, w.name) for w in self.world.waypoints]
+        places = ", ".join(named[:6])
         welcome = self.settings.welcome or self.texts["welcome"]
-        text = welcome.format(place=self.world.waypoints[0].name, places=places)
+        text = welcome.format(place=named[0], places=places)
         self.query_one(ChatPane).add_notice(text)
 
     def on_mentalist_app_session_update(self, message: MentalistApp.SessionUpdate) -> None:
@@ -196,8 +199,7 @@ class LabApp(MentalistApp, inherit_bindings=False):
             self.screen_stack[0].query_one(LabStatusBar).show_time(self._world_name(), left)
 
     def _world_name(self) -> str:
-        # the world's name in the language (its [names.<code>] table); the places the participant
-        # types stay the command layer's (English) names
+        # the world's name in the language (its [names.<code>] table), as the places of the welcome
         named = self.world.names_in(self.language).get("world") if self.language != "en" else None
         return named[:1].upper() + named[1:] if named else self.world.display_name
 
