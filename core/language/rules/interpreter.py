@@ -16,8 +16,8 @@ not told it.
 (``prompts/rules_cues.it.toml``), its words and stems, and the places by the world's
 names in that language (``[names.it]`` of the world file), with the same spelling
 tolerance over those names and cues. The questions about the robot's past
-(:mod:`~core.language.rules.past`) are English only: in another language they get the
-answer of any other question.
+(:mod:`~core.language.rules.past`) are English only: in another language they read as
+questions about the present.
 """
 
 from __future__ import annotations
