@@ -21,7 +21,7 @@ def test_a_session_in_italian_speaks_italian_and_its_recording_says_so(tmp_path:
         SessionConfig("small_house", 1, "mechanistic", llm="rules", record_to=out, realtime=False, language="it")
     )
     core = session.core
-    core.say("Go to the kitchen table")
+    assert core.say("Vai al tavolo della cucina").target == "table"  # the session reads Italian
     for _ in range(20):
         core.tick()
     lines = [core.speak(situation) for situation in ("answer_position", "answer_state", "answer_goal")]
