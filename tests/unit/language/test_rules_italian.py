@@ -74,6 +74,8 @@ def test_italian_corrections_negations_and_typos():
     assert rules.interpret("Non andare al letto, vai al divano", house).target == "sofa"
     assert rules.interpret("Non andare al letto", house).action == "stop"
     assert rules.interpret("vai al frigorifro", house).target == "fridge"
+    # "casa" and "caso" share a stem: "a casa" must not read as "a caso" (a random place)
+    assert rules.interpret("Vai a casa", load_world("bookstore")).action != "move"
     d = rules.interpret("Vai in garage", house)
     assert d.action == "chat" and d.query == "unknown_place" and d.mentioned == "garage"
 
