@@ -164,7 +164,7 @@ class LocalEngine:
 
     def _load_disk(self, tokens: Sequence[int]) -> bool:
         """Restore the state of ``tokens`` kept by an earlier run."""
-        if self._store is None or not self._store.load(tokens, self._kv.set_state):
+        if self._store is None or not self._store.load(tokens, self._kv.load_state_file):
             return False
         self.disk_loads += 1
         return True

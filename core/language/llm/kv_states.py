@@ -8,10 +8,10 @@ re-evaluate the whole prefix at every switch, seconds on two cores.
 costs a copy. Only the model's worker thread calls it.
 
 With a folder (the engine's prompt cache), a state put aside is written by llama.cpp
-straight into a file of its own there, unlinked at once (it goes when the process does),
-and read back through a memory map: it lives in the page cache, not in the process
-(4-6 states were 60-90 MB of the process's RSS), and a switch costs the same copy plus
-~5 ms. Without one, states are kept in memory as before.
+into a session file of its own there, unlinked at once (it goes when the process does),
+and read back from it, a tensor at a time: it lives in the page cache, not in the process
+(4-6 states were 60-90 MB of the process's RSS), and a switch costs about the same.
+Without one, states are kept in memory as before.
 """
 
 from __future__ import annotations
@@ -19,13 +19,17 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import mmap
-import os
+import shutil
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
+
+
+def _fd_path(f: BinaryIO) -> bytes:
+    return f"/proc/self/fd/{f.fileno()}".encode()
 
 
 class PrefixStates:
@@ -73,49 +77,77 @@ class PrefixStates:
             state[0].close()
 
     def _put_aside(self) -> bytearray | BinaryIO:
-        """The context's state, in a file of the folder (or in memory without one, or where that fails)."""
+        """The context's state, in a file of the folder (or in memory without one, or where that fails).
+
+        The file is llama.cpp's own session file (``llama_state_save_file``), which it writes and reads
+        a tensor at a time: a switch never holds a whole state in this process's memory, not even
+        mapped, where a state in one buffer (``llama_state_get_data``) is a peak of 15-22 MB at each."""
         if self.folder is not None:
             with contextlib.suppress(OSError):
-                return self._write_file()
+                return self._session_file()
         return self.get_state()
 
-    def state_file(self, folder: Path) -> BinaryIO:
-        """The context's state in a new unlinked file of ``folder`` (written by llama.cpp through a memory
-        map of the file: no copy of it in this process's memory), at position 0; the caller closes it."""
-        return self._write_file(folder)
-
-    def _write_file(self, folder: Path | None = None) -> BinaryIO:
+    def _session_file(self, folder: Path | None = None) -> BinaryIO:
         import llama_cpp
 
-        ctx = self.llama._ctx.ctx
-        size = int(llama_cpp.llama_state_get_size(ctx))
+        llama = self.llama
         folder = folder or self.folder
         assert folder is not None
         folder.mkdir(parents=True, exist_ok=True)
-        # Unlinked at once: nothing to clean up, whatever ends the process; open while the state is kept.
+        # Unlinked at once: nothing to clean up, whatever ends the process; open while the state is kept,
+        # and named for llama.cpp by its descriptor (Linux's /proc/self/fd reopens an unlinked file).
         f = tempfile.TemporaryFile(dir=folder)  # noqa: SIM115
-        try:
-            os.ftruncate(f.fileno(), size)
-            with mmap.mmap(f.fileno(), size) as mm:
-                view = (ctypes.c_uint8 * size).from_buffer(mm)
-                n = int(llama_cpp.llama_state_get_data(ctx, view, size))
-                del view  # the map closes only once no ctypes view of it is left
-            os.ftruncate(f.fileno(), n)
-        except BaseException:
+        ids = (llama_cpp.llama_token * llama.n_tokens)(*llama.input_ids[: llama.n_tokens].tolist())
+        if not llama_cpp.llama_state_save_file(llama._ctx.ctx, _fd_path(f), ids, llama.n_tokens):
             f.close()
-            raise
+            raise OSError("llama_state_save_file failed")
         return f
+
+    def _load_session_file(self, f: BinaryIO, ids: Sequence[int]) -> bool:
+        import llama_cpp
+
+        llama = self.llama
+        read = (llama_cpp.llama_token * llama.n_ctx())()
+        n = ctypes.c_size_t(0)
+        if not (
+            len(ids) <= llama.n_ctx()
+            and llama_cpp.llama_state_load_file(llama._ctx.ctx, _fd_path(f), read, llama.n_ctx(), ctypes.byref(n))
+            and list(read[: n.value]) == list(ids)
+        ):
+            llama.reset()  # a state that does not fit: evaluate from scratch
+            llama._ctx.kv_cache_seq_rm(-1, 0, -1)
+            return False
+        llama.input_ids[: len(ids)] = ids
+        llama.n_tokens = len(ids)
+        llama._requires_eval = True  # the logits are not part of the saved state
+        return True
+
+    def state_file(self, folder: Path) -> BinaryIO:
+        """The context's state (the bytes :meth:`get_state` returns) in a new unlinked file of ``folder``,
+        read from the state's start; the caller closes it. Written as a session file by llama.cpp, a tensor
+        at a time (see :meth:`_put_aside`): the state is never whole in this process's memory."""
+        f = self._session_file(folder)
+        f.seek(12 + 4 * self.llama.n_tokens)  # past the session file's header: magic, version, count, tokens
+        return f
+
+    def load_state_file(self, f: BinaryIO, ids: Sequence[int]) -> bool:
+        """Restore the state (:meth:`get_state`'s bytes) that ``f`` holds from its position on and that holds
+        ``ids``, through a session file made of it (no whole state in this process's memory); False (and
+        an empty cache) if it does not fit."""
+        import llama_cpp
+
+        assert self.folder is not None
+        with tempfile.TemporaryFile(dir=self.folder) as session:
+            head = [llama_cpp.LLAMA_SESSION_MAGIC, llama_cpp.LLAMA_SESSION_VERSION, len(ids), *map(int, ids)]
+            session.write(np.asarray(head, dtype="<u4").tobytes())
+            shutil.copyfileobj(f, session, 1 << 20)
+            session.flush()
+            return self._load_session_file(session, ids)
 
     def _restore(self, state: bytearray | BinaryIO, ids: Sequence[int]) -> bool:
         if isinstance(state, bytearray):
             return self.set_state(state, ids)
-        try:
-            size = os.fstat(state.fileno()).st_size
-            mm = mmap.mmap(state.fileno(), size, access=mmap.ACCESS_COPY)  # private: reads share the page cache
-        except (OSError, ValueError):
-            return self.set_state(b"", ids)  # an empty state: evaluated from scratch
-        with mm:
-            return self.set_state(mm, ids)
+        return self._load_session_file(state, ids)
 
     def get_state(self) -> bytearray:
         """The context's state (the KV cache of what it evaluated), written by llama.cpp straight

@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import mmap
 import os
 import shutil
 import time
@@ -83,8 +82,8 @@ class PromptStore:
         return self.folder / f"{h.hexdigest()[:40]}.kv"
 
     def save(self, tokens: Sequence[int], state: Callable[[], bytes | bytearray | BinaryIO]) -> bool:
-        """Keep ``state()`` (which holds exactly ``tokens``: its bytes, or a file of them at position 0,
-        which is closed here) unless it is kept already; True when written.
+        """Keep ``state()`` (which holds exactly ``tokens``: its bytes, or a file of them from its position
+        on, which is closed here) unless it is kept already; True when written.
         A failure only costs time: the next run evaluates the prompt again."""
         path = self.path(tokens)
         if path.exists():
@@ -109,23 +108,22 @@ class PromptStore:
         prune_prompt_cache(path.parent, prompt_cache_limit(), keep=path)
         return True
 
-    def load(self, tokens: Sequence[int], restore: Callable[[mmap.mmap, list[int], int], bool]) -> bool:
-        """Give the kept state of ``tokens`` to ``restore(data, ids, offset)`` (the file's memory map and
-        where the state starts in it: read from the page cache, not copied); a damaged file is removed.
+    def load(self, tokens: Sequence[int], restore: Callable[[BinaryIO, list[int]], bool]) -> bool:
+        """Give the kept state of ``tokens`` to ``restore(file, ids)`` (the open file, at the state's start:
+        read as it is needed, not whole into memory); a damaged file is removed.
         True when a state was restored."""
         path = self.path(tokens)
         if not path.is_file():
             return False
         try:
-            with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY) as blob:
-                head = len(self.MAGIC)
-                if blob[:head] != self.MAGIC:
+            with open(path, "rb") as f:
+                if f.read(len(self.MAGIC)) != self.MAGIC:
                     raise ValueError("not a prompt state")
-                n = int.from_bytes(blob[head : head + 4], "little")
-                ids = json.loads(blob[head + 4 : head + 4 + n])
+                n = int.from_bytes(f.read(4), "little")
+                ids = json.loads(f.read(n))
                 if ids != list(map(int, tokens)):
                     raise ValueError("another prompt")
-                if not restore(blob, ids, head + 4 + n):
+                if not restore(f, ids):
                     raise ValueError("a state this context cannot take")
         except (OSError, ValueError):
             with contextlib.suppress(OSError):
