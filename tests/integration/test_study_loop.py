@@ -201,7 +201,8 @@ def test_study_pilot_of_the_paper_study_recovers_the_planted_effect(tmp_path: Pa
     for frame in ("teleological", "mechanistic"):
         assert abs(est[frame]["estimate"]) < 10, (frame, est[frame])
     # a second run reuses the set: nothing is built again, and the pilot starts on a fresh database
-    again = mentalist_json(*args, timeout=1200)
-    assert sum(again["set"]["built"].values()) == 0 and again["bots"]["completed"] == 48
-    assert again["export"]["participants"] == 48
+    # (8 bots: the export holds those 8 alone, not 56; the recovery was the first run's to show)
+    again = mentalist_json(*args[:5], "--participants", "8", *args[7:], timeout=1200)
+    assert sum(again["set"]["built"].values()) == 0 and again["bots"]["completed"] == 8
+    assert again["export"]["participants"] == 8
     assert os.path.getsize(out / "pilot.db") > 0
