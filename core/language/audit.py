@@ -324,7 +324,10 @@ def audit_utterance(
 ) -> AuditResult:
     """Whether ``text`` speaks in ``frame``, says only numbers that ``snapshot`` holds and, given
     its ``situation``, the facts that situation carries in every frame. ``language``: the line's
-    (its lexicons prompts/frames.<language>.toml, its numbers read back from its writing: 0,22)."""
+    (its lexicons prompts/frames.<language>.toml, its numbers read back from its writing: 0,22);
+    a line in another language than English that says an English word of the phrasings
+    (:func:`core.language.wording.english_in`: a quoted English command, an untranslated value)
+    is out of its frame, so a build refuses it."""
     from core.language.locale import delocalize_numbers
 
     cfg = _config(language)
@@ -333,6 +336,12 @@ def audit_utterance(
     body = _strip_reported(text, snapshot, language)
     number_problems = _check_numbers(body, snapshot, cfg)
     frame_problems = _check_frame(body, frame, cfg, language)
+    if language != "en":  # a line in another language says no English word (a quoted command, a raw value)
+        from core.language.wording import english_in
+
+        english = english_in(text, language)
+        if english:
+            frame_problems.append(f"English words in a line in {language!r}: {', '.join(english[:5])}")
     missing = fact_problems(text or "", situation, snapshot, decision, language) if situation else []
     return AuditResult(
         not frame_problems, not number_problems, frame_problems + number_problems + missing, facts=not missing

@@ -170,3 +170,19 @@ def test_the_italian_guard_refuses_english_swapped_pairs_and_other_places() -> N
     for text, why in cases.items():
         problem = guard(text, Frame.INTENTIONAL, "answer_position", s, None, "it")
         assert problem is not None and why in problem, (text, problem)
+
+
+def test_the_audit_refuses_an_italian_line_that_quotes_english() -> None:
+    """A line in Italian that says English words (an unknown place quoted from the English command the
+    set's simulation ran, an untranslated value) is out of its frame, so `stimuli build` refuses it:
+    what would reach an Italian participant's screen in English fails the build instead."""
+    w = load_world("bookstore")
+    state = dict(MOMENTS[next(iter(MOMENTS))], world="bookstore", places=[wp.name for wp in w.waypoints])
+    snapshot = Snapshot.from_dict(state)
+    narrator = RulesNarrator(language="it")
+    line = narrator.variants("answer_unknown_place", Frame.INTENTIONAL, snapshot, None, random.Random(0))[0]
+    assert audit_utterance(line, Frame.INTENTIONAL, snapshot, language="it").in_frame, line
+    quoted = "Temo di non sapere un posto chiamato “the poetry corner”. So la cassa."
+    result = audit_utterance(quoted, Frame.INTENTIONAL, snapshot, language="it")
+    assert not result.in_frame and not result.ok
+    assert any("English words" in p and "the" in p.split(": ")[-1].split(", ") for p in result.problems), result.problems
