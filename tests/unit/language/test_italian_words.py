@@ -185,4 +185,5 @@ def test_the_audit_refuses_an_italian_line_that_quotes_english() -> None:
     quoted = "Temo di non sapere un posto chiamato “the poetry corner”. So la cassa."
     result = audit_utterance(quoted, Frame.INTENTIONAL, snapshot, language="it")
     assert not result.in_frame and not result.ok
-    assert any("English words" in p and "the" in p.split(": ")[-1].split(", ") for p in result.problems), result.problems
+    flagged = [p.split(": ")[-1].split(", ") for p in result.problems if "English words" in p]
+    assert flagged and "the" in flagged[0], result.problems
