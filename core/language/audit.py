@@ -14,17 +14,15 @@
   unless the letters are a unit ("12s", "3.4m"); a few spaced names ("ROS 2")
   are listed in ``prompts/frames.toml``.
 * **in_frame** — the frame's required vocabulary is there and its forbidden
-  vocabulary is not (``prompts/frames.toml``): intentional speech has a
-  first-person mental-state word; teleological speech a goal/purpose word
-  and no mental-state word; mechanistic speech an operational word and
-  neither mental-state nor goal/purpose words.
+  vocabulary is not (``prompts/frames.toml``): intentional speech has a first-person
+  mental-state word; teleological speech a goal/purpose word and no mental-state word;
+  mechanistic speech an operational word and neither mental-state nor goal/purpose words.
 * **facts** — given the line's situation, the line says the facts that situation carries in
   every frame (``prompts/situations.toml``: the target's name, the position, the confidence,
   ...), those the snapshot holds: a line without one fails, as an ungrounded number does.
 
-Quoted spans (“...”, "...") are reported speech — the user's words, a
-controller message, an example command — and the names of places are
-names: both are left out of both checks.
+Quoted spans (“...”, "...") are reported speech (the user's words, a controller message, an
+example command) and place names are names: both are left out of both checks.
 """
 
 from __future__ import annotations
@@ -43,7 +41,7 @@ from core.language.rules.narrator import case_holds, format_number, localized_fi
 from core.language.rules.text import expand_contractions, find, load_prompt, stem
 from core.language.situations import situation_facts
 from core.language.types import Decision, Frame, Snapshot
-from core.language.wording import names_said
+from core.language.wording import english_in, names_said
 
 _NUM = r"[-+]?\d+(?:\.\d+)?"
 _QUOTED = re.compile(r"“[^”]*”|\"[^\"]*\"|«[^»]*»")
@@ -325,9 +323,7 @@ def audit_utterance(
     """Whether ``text`` speaks in ``frame``, says only numbers that ``snapshot`` holds and, given
     its ``situation``, the facts that situation carries in every frame. ``language``: the line's
     (its lexicons prompts/frames.<language>.toml, its numbers read back from its writing: 0,22);
-    a line in another language than English that says an English word of the phrasings
-    (:func:`core.language.wording.english_in`: a quoted English command, an untranslated value)
-    is out of its frame, so a build refuses it."""
+    a line in another language that says English words (wording.english_in) is out of its frame."""
     from core.language.locale import delocalize_numbers
 
     cfg = _config(language)
@@ -336,12 +332,8 @@ def audit_utterance(
     body = _strip_reported(text, snapshot, language)
     number_problems = _check_numbers(body, snapshot, cfg)
     frame_problems = _check_frame(body, frame, cfg, language)
-    if language != "en":  # a line in another language says no English word (a quoted command, a raw value)
-        from core.language.wording import english_in
-
-        english = english_in(text, language)
-        if english:
-            frame_problems.append(f"English words in a line in {language!r}: {', '.join(english[:5])}")
+    if english := (language != "en" and english_in(text, language)):  # a quoted command, a raw value
+        frame_problems.append(f"English words in a line in {language!r}: {', '.join(english[:5])}")
     missing = fact_problems(text or "", situation, snapshot, decision, language) if situation else []
     return AuditResult(
         not frame_problems, not number_problems, frame_problems + number_problems + missing, facts=not missing
