@@ -10,7 +10,8 @@ analysed, so a preregistration can cite one digest (the sha256 of this file's by
   at freeze time. The build's own state (``.build/``), dotfiles and ``freeze.json`` itself are not
   part of the set.
 * ``instruments``: the sha256 of the instruments file's bytes (the pages, the slider, Godspeed, the
-  attention checks) and the path it was read from.
+  attention checks) and the path it was read from: those of the set's first language;
+  ``instruments_by_language`` has the file of each of a set's other languages (default.it.toml).
 * ``analysis``: the sha256 of the analysis settings file's bytes, its path, and the settings
   themselves (:class:`core.formats.analysis.AnalysisSettings`).
 * ``frozen_at`` (UTC) and ``code``: the mentalist version and the code's sha256
@@ -77,6 +78,11 @@ class FreezeRecord(_Model):
     set: FrozenSet
     instruments: FrozenFile
     analysis: FrozenAnalysis
+    instruments_by_language: dict[str, FrozenFile] = {}  # a set's further languages' instruments
+
+    def instruments_of(self, language: str | None) -> FrozenFile:
+        """The frozen instruments a participant in ``language`` is shown (the first language's if not listed)."""
+        return self.instruments_by_language.get(language or "", self.instruments)
 
     def to_bytes(self) -> bytes:
         """The file's bytes (stable for the same record: its digest names it)."""

@@ -109,8 +109,9 @@ class Study:
         self.by_language = {lang: load_for_language(instruments, lang) for lang in sset.languages}
         instruments = self.by_language[sset.languages[0]]
         self.sset, self.ins, self.db, self.clock = sset, instruments, db, clock
-        if sset.freeze is not None:  # a frozen design is served only with the instruments it froze
-            verify_instruments(instruments.source, sset.freeze, sset.root)
+        if sset.freeze is not None:  # a frozen design is served only with the instruments it froze, in each language
+            for lang, ins in self.by_language.items():
+                verify_instruments(ins.source, sset.freeze, sset.root, lang)
         db.bind_study(
             sset.set_sha256,
             sset.name,

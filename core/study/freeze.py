@@ -113,8 +113,10 @@ def freeze(
         sset = load_stimulus_set(root, verify=False, check_freeze=False)
     except StimulusSetError as exc:
         raise FreezeError(str(exc)) from None
-    # the instruments the server will show: those of the set's language (default.it.toml beside default.toml)
-    ins = load_for_language(load_instruments(ins_path), sset.manifest.study.language)
+    # the instruments the server will show: those of each of the set's languages (default.it.toml beside default.toml)
+    given = load_instruments(ins_path)
+    by_language = {lang: load_for_language(given, lang) for lang in sset.languages}
+    ins = by_language[sset.languages[0]]
     ins_path = ins.source
     settings = load_analysis(analysis_path)
     settings.check_scale(ins.ist["min"], ins.ist["max"], str(ins_path))
@@ -125,6 +127,11 @@ def freeze(
         set=_set_files(root),
         instruments=FrozenFile(file=str(ins_path), sha256=sha256_file(ins_path)),
         analysis=FrozenAnalysis(file=str(analysis_path), sha256=sha256_file(analysis_path), settings=settings),
+        instruments_by_language={
+            lang: FrozenFile(file=str(i.source), sha256=sha256_file(i.source))
+            for lang, i in by_language.items()
+            if lang != sset.languages[0]
+        },
     )
     raw = record.to_bytes()
     path = root / FREEZE
@@ -192,10 +199,10 @@ def verify_set(root: Path | str, frozen: Frozen) -> None:
         )
 
 
-def verify_instruments(path: Path | str, frozen: Frozen, root: Path | str) -> None:
-    """Refuse instruments whose bytes differ from the frozen ones (wherever they are read from)."""
+def verify_instruments(path: Path | str, frozen: Frozen, root: Path | str, language: str | None = None) -> None:
+    """Refuse instruments whose bytes differ from the frozen ones of ``language`` (wherever they are read from)."""
     path = Path(path)
-    expected = frozen.record.instruments
+    expected = frozen.record.instruments_of(language)
     if sha256_file(path) != expected.sha256:
         raise FrozenChanged(
             f"{path}: not the instruments the set {root} was frozen with at {frozen.frozen_at} "

@@ -83,7 +83,8 @@ def serve(stimuli: Path, db: str, host: str, port: int, token: str | None, instr
         from core.study.freeze import verify_instruments
         from core.study.instruments import load_for_language
 
-        verify_instruments(load_for_language(ins, sset.manifest.study.language).source, sset.freeze, sset.root)
+        for lang in sset.languages:  # each language's instruments (default.it.toml beside default.toml)
+            verify_instruments(load_for_language(ins, lang).source, sset.freeze, sset.root, lang)
     try:
         database = Database(db)
     except DatabaseError as exc:

@@ -24,7 +24,7 @@ from core.formats.freeze import FREEZE, read_freeze
 from core.formats.stimulus_set import MANIFEST, read_manifest
 from core.paths import source_root
 from core.study.instruments import DEFAULT_FILE as INSTRUMENTS
-from tests.support.study_build import BUILD_DIR, reference
+from tests.support.study_build import BUILD_DIR, bilingual, reference
 from web.testing import Server, free_port
 
 ROOT = source_root()
@@ -129,6 +129,28 @@ def test_serve_refuses_other_instruments_than_the_frozen_ones(
     line = serve_refused(set_copy, f"sqlite:///{tmp_path / 'study.db'}", "--instruments", str(instruments))
     assert str(instruments) in line and "frozen" in line, line
     assert not (tmp_path / "study.db").exists()  # refused before the database was made
+
+
+def test_a_bilingual_freeze_holds_each_languages_instruments_and_serve_refuses_a_changed_one(
+    tmp_path: Path,
+) -> None:
+    """A set of two languages shows each participant their language's instruments: the freeze holds
+    both files, and a change to the Italian one after the freeze is refused by name."""
+    set_dir = tmp_path / "set"
+    shutil.copytree(bilingual()[0], set_dir, ignore=shutil.ignore_patterns(BUILD_DIR))
+    instruments, italian = tmp_path / "instruments.toml", tmp_path / "instruments.it.toml"
+    shutil.copyfile(INSTRUMENTS, instruments)
+    shutil.copyfile(INSTRUMENTS.with_name("default.it.toml"), italian)
+    done = freeze(set_dir, instruments)
+    record, _ = read_freeze(set_dir)
+    assert done["instruments"]["file"] == str(instruments)
+    assert record.instruments_of("en").sha256 == hashlib.sha256(instruments.read_bytes()).hexdigest()
+    assert record.instruments_of("it").file == str(italian)
+    assert record.instruments_of("it").sha256 == hashlib.sha256(italian.read_bytes()).hexdigest()
+    with italian.open("a", encoding="utf-8") as f:
+        f.write("\n# a change after the freeze\n")
+    line = serve_refused(set_dir, f"sqlite:///{tmp_path / 'study.db'}", "--instruments", str(instruments))
+    assert str(italian) in line and "frozen" in line, line
 
 
 def test_report_says_whether_the_data_came_from_a_frozen_design(
