@@ -14,7 +14,8 @@ import os
 import tempfile
 from pathlib import Path
 
-STUDY = Path(__file__).resolve().parents[2] / "evaluation" / "small_study.toml"
+ROOT = Path(__file__).resolve().parents[2]
+STUDY = ROOT / "evaluation" / "small_study.toml"
 PAPER = Path(__file__).resolve().parents[2] / "studies" / "paper.toml"
 # The small study in English and Italian, a between-participants factor (lists per language).
 BILINGUAL = Path(__file__).resolve().parents[2] / "evaluation" / "small_study_bilingual.toml"
@@ -32,7 +33,11 @@ def built_set(study: Path = STUDY, **options: object) -> tuple[Path, dict]:
     from core.stimuli.study.items import code_version
 
     env = os.environ.get("MENTALIST_RENDERER", "")  # "tiny" in the tests (tests/conftest.py)
-    key = hashlib.sha256(study.read_bytes() + code_version().encode() + json.dumps([options, env]).encode()).hexdigest()
+    # the language files outside the code version (their sha256 are in the set's manifest) are in the key too
+    data = b"".join(p.read_bytes() for d in ("instruments", "web/locales") for p in sorted((ROOT / d).glob("*.toml")))
+    key = hashlib.sha256(
+        study.read_bytes() + code_version().encode() + json.dumps([options, env]).encode() + data
+    ).hexdigest()
     root = CACHE / f"{study.stem}-{key[:16]}"
     root.mkdir(parents=True, exist_ok=True)
     out, done = root / "set", root / "summary.json"
