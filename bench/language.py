@@ -224,7 +224,7 @@ def _raw_llama(engine: Any, path: Path | str) -> Any:
 
     return Llama(
         model_path=str(path),
-        n_ctx=2048,
+        n_ctx=engine.n_ctx,
         n_threads=engine.n_threads,
         n_threads_batch=engine.n_threads_batch,
         n_batch=128,

@@ -84,7 +84,7 @@ class LocalEngine:
         self,
         path: str | Path,
         *,
-        n_ctx: int = 2048,
+        n_ctx: int = 1536,
         n_threads: int | None = None,
         n_threads_batch: int | None = None,
         label: str = "",
