@@ -98,6 +98,30 @@ def score_attention(s: Session, p: Participant) -> list[bool]:
     return passed
 
 
+def bind_study(
+    db: Database, sset: StimulusSet, instruments: Instruments, list_languages: dict[str, str] | None = None
+) -> None:
+    """Bind ``db`` to the set: what the export and report read back (the server's and the jsPsych
+    importer's one binding). ``list_languages``: each list's language (default: the set's lists')."""
+    db.bind_study(
+        sset.set_sha256,
+        sset.name,
+        study_sha256=sset.study_sha256,
+        instruments=json.dumps(instruments.describe(), ensure_ascii=False),
+        # the study file's description, authors and license, for the export's metadata (Psych-DS)
+        study_description=sset.manifest.study.description or "",
+        study_authors=json.dumps(sset.manifest.study.authors, ensure_ascii=False),
+        study_license=sset.manifest.study.license or "",
+        # each item's language and each language's files (sha256), for the export's rows and codebook
+        item_languages=json.dumps({it.item: it.language for it in sset.manifest.items}),
+        languages=json.dumps(set_languages(sset.manifest), ensure_ascii=False),
+        # each list's language: a participant's language is their list's (the export's rows, the report)
+        list_languages=json.dumps(
+            list_languages if list_languages is not None else {lid: sset.list_language(lid) for lid in sset.list_ids}
+        ),
+    )
+
+
 class Study:
     """One study: a stimulus set, its instruments and the database its answers go to."""
 
@@ -112,21 +136,7 @@ class Study:
         if sset.freeze is not None:  # a frozen design is served only with the instruments it froze, in each language
             for lang, ins in self.by_language.items():
                 verify_instruments(ins.source, sset.freeze, sset.root, lang)
-        db.bind_study(
-            sset.set_sha256,
-            sset.name,
-            study_sha256=sset.study_sha256,
-            instruments=json.dumps(instruments.describe(), ensure_ascii=False),
-            # the study file's description, authors and license, for the export's metadata (Psych-DS)
-            study_description=sset.manifest.study.description or "",
-            study_authors=json.dumps(sset.manifest.study.authors, ensure_ascii=False),
-            study_license=sset.manifest.study.license or "",
-            # each item's language and each language's files (sha256), for the export's rows and codebook
-            item_languages=json.dumps({it.item: it.language for it in sset.manifest.items}),
-            languages=json.dumps(set_languages(sset.manifest), ensure_ascii=False),
-            # each list's language: a participant's language is their list's (the export's rows, the report)
-            list_languages=json.dumps({lid: sset.list_language(lid) for lid in sset.list_ids}),
-        )
+        bind_study(db, sset, instruments)
         # every participant assigned from now on is marked with the freeze they were served under
         self.freeze_sha256 = sset.freeze.sha256 if sset.freeze is not None else None
         if sset.freeze is not None:

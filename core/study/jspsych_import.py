@@ -31,7 +31,7 @@ from sqlalchemy import select
 from core.errors import MentalistError
 from core.study import store
 from core.study.db import Database, Participant
-from core.study.flow import attention_summary, set_languages, token_hash
+from core.study.flow import attention_summary, bind_study, token_hash
 from core.study.instruments import Instruments
 from core.study.jspsych import list_languages, set_instruments
 from core.study.measures import InvalidAnswer, measure_rows
@@ -95,21 +95,7 @@ class Importer:
         self.instruments_sha256 = {
             lang: hashlib.sha256(i.source.read_bytes()).hexdigest() for lang, i in self.by_language.items()
         }
-        db.bind_study(
-            sset.set_sha256,
-            sset.name,
-            study_sha256=sset.study_sha256,
-            instruments=json.dumps(first.describe(), ensure_ascii=False),
-            # as core.study.flow.Study binds it: the study's description, authors and license (Psych-DS),
-            study_description=sset.manifest.study.description or "",
-            study_authors=json.dumps(sset.manifest.study.authors, ensure_ascii=False),
-            study_license=sset.manifest.study.license or "",
-            # each item's language and each language's files (sha256), for the export's rows and codebook,
-            item_languages=json.dumps({it.item: it.language for it in sset.manifest.items}),
-            languages=json.dumps(set_languages(sset.manifest), ensure_ascii=False),
-            # and each list's language (a participant's language is their list's)
-            list_languages=json.dumps(self.languages),
-        )
+        bind_study(db, sset, first, self.languages)  # as core.study.flow.Study binds it
 
     def import_files(self, paths: Iterable[Path]) -> dict[str, Any]:
         """Import every participant of every file; returns what was imported and what was skipped."""
