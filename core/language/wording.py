@@ -206,13 +206,14 @@ def tokens(text: str) -> set[str]:
     return {t.lower() for t in _TOKEN.findall(text) if any(c.isalpha() for c in t)}
 
 
-def _strings(data: Any) -> list[str]:
+def strings(data: Any) -> list[str]:
+    """Every string in a loaded TOML table, nested tables and lists included, in order."""
     if isinstance(data, str):
         return [data]
     if isinstance(data, dict):
-        return [s for v in data.values() for s in _strings(v)]
+        return [s for v in data.values() for s in strings(v)]
     if isinstance(data, list):
-        return [s for v in data for s in _strings(v)]
+        return [s for v in data for s in strings(v)]
     return []
 
 
@@ -229,13 +230,13 @@ def english_words(language: str) -> frozenset[str]:
     if language == "en":
         return frozenset()
     own = load_prompt(suffixed("phrasings.toml", language))
-    english = set().union(*(tokens(t) for t in _strings(load_prompt("phrasings.toml"))))
+    english = set().union(*(tokens(t) for t in strings(load_prompt("phrasings.toml"))))
     for kind in ("status", "source", "recovery"):
         english |= {v.lower() for v in REQUIRED_VALUES[kind]}
     english |= set().union(*(tokens(t) for t in OUTCOME_WORDS.values()))
     english |= set().union(*(tokens(t) for t in own.get("values", {}).get("error", {})))
     kept = {t.lower() for t in own.get("terms", {}).get("kept", ())}
-    theirs = set().union(*(tokens(t) for t in _strings({k: v for k, v in own.items() if k not in ("values", "terms")})))
+    theirs = set().union(*(tokens(t) for t in strings({k: v for k, v in own.items() if k not in ("values", "terms")})))
     theirs -= {v.lower() for v in REQUIRED_VALUES["status"]}  # never a word of the language, even where written
     return frozenset(english - theirs - kept)
 
@@ -275,6 +276,7 @@ __all__ = [
     "english_in",
     "english_words",
     "names_said",
+    "strings",
     "tokens",
     "values",
     "wording",

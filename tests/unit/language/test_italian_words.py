@@ -22,7 +22,7 @@ from core.language.audit import audit_utterance
 from core.language.rules.narrator import RulesNarrator, snapshot_fields
 from core.language.rules.text import load_prompt
 from core.language.types import SITUATIONS, Alternatives, Frame, Snapshot
-from core.language.wording import REQUIRED_VALUES, english_in, tokens, values
+from core.language.wording import REQUIRED_VALUES, english_in, strings, tokens, values
 from core.nav.costmap import Costmap
 from core.nav.navigator import Navigator
 from core.nav.planner import GridPlanner, PlanningError
@@ -32,16 +32,6 @@ from tests.unit.language.test_fact_parity import DECISIONS, MOMENTS
 
 # Italian words spelled as English ones (a, in, no, so, me, serve, robot, ...): allowed in both.
 HOMOGRAPHS = {"a", "all", "d", "i", "in", "me", "mobile", "no", "so", "serve", "base", "input", "robot", "far", "zero"}
-
-
-def _strings(data: object) -> list[str]:
-    if isinstance(data, str):
-        return [data]
-    if isinstance(data, dict):
-        return [s for v in data.values() for s in _strings(v)]
-    if isinstance(data, list):
-        return [s for v in data for s in _strings(v)]
-    return []
 
 
 def _english_place_words() -> set[str]:
@@ -57,8 +47,8 @@ def _english_place_words() -> set[str]:
 def test_the_italian_phrasings_share_with_english_only_identifiers_and_homographs() -> None:
     it = load_prompt("phrasings.it.toml")
     kept = {t.lower() for t in it["terms"]["kept"]}
-    lines = _strings({k: v for k, v in it.items() if k not in ("values", "terms")})
-    shared = set().union(*map(tokens, lines)) & set().union(*map(tokens, _strings(load_prompt("phrasings.toml"))))
+    lines = strings({k: v for k, v in it.items() if k not in ("values", "terms")})
+    shared = set().union(*map(tokens, lines)) & set().union(*map(tokens, strings(load_prompt("phrasings.toml"))))
     assert shared - kept - HOMOGRAPHS == set()
     assert not [t for t in lines if {v.lower() for v in REQUIRED_VALUES["status"]} & tokens(t)]  # no EXECUTING
 
