@@ -323,7 +323,7 @@ def audit_utterance(
     """Whether ``text`` speaks in ``frame``, says only numbers that ``snapshot`` holds and, given
     its ``situation``, the facts that situation carries in every frame. ``language``: the line's
     (its lexicons prompts/frames.<language>.toml, its numbers read back from its writing: 0,22);
-    a line in another language that says English words (wording.english_in) is out of its frame."""
+    a line in another language that says English words (wording.english_in) outside quotes is out of its frame."""
     from core.language.locale import delocalize_numbers
 
     cfg = _config(language)
@@ -332,7 +332,7 @@ def audit_utterance(
     body = _strip_reported(text, snapshot, language)
     number_problems = _check_numbers(body, snapshot, cfg)
     frame_problems = _check_frame(body, frame, cfg, language)
-    if english := (language != "en" and english_in(text, language)):  # a quoted command, a raw value
+    if english := (language != "en" and english_in(body, language)):  # an untranslated value, a stray word
         frame_problems.append(f"English words in a line in {language!r}: {', '.join(english[:5])}")
     missing = fact_problems(text or "", situation, snapshot, decision, language) if situation else []
     return AuditResult(

@@ -162,10 +162,10 @@ def test_the_italian_guard_refuses_english_swapped_pairs_and_other_places() -> N
         assert problem is not None and why in problem, (text, problem)
 
 
-def test_the_audit_refuses_an_italian_line_that_quotes_english() -> None:
-    """A line in Italian that says English words (an unknown place quoted from the English command the
-    set's simulation ran, an untranslated value) is out of its frame, so `stimuli build` refuses it:
-    what would reach an Italian participant's screen in English fails the build instead."""
+def test_the_audit_refuses_an_italian_line_that_says_english_outside_quotes() -> None:
+    """A line in Italian that says English words outside quotes (an untranslated value, a stray word) is
+    out of its frame, so `stimuli build` refuses it; quoted words are reported speech (the user's words,
+    as the audit treats them in every check)."""
     w = load_world("bookstore")
     state = dict(MOMENTS[next(iter(MOMENTS))], world="bookstore", places=[wp.name for wp in w.waypoints])
     snapshot = Snapshot.from_dict(state)
@@ -173,7 +173,9 @@ def test_the_audit_refuses_an_italian_line_that_quotes_english() -> None:
     line = narrator.variants("answer_unknown_place", Frame.INTENTIONAL, snapshot, None, random.Random(0))[0]
     assert audit_utterance(line, Frame.INTENTIONAL, snapshot, language="it").in_frame, line
     quoted = "Temo di non sapere un posto chiamato “the poetry corner”. So la cassa."
-    result = audit_utterance(quoted, Frame.INTENTIONAL, snapshot, language="it")
+    assert audit_utterance(quoted, Frame.INTENTIONAL, snapshot, language="it").in_frame  # reported speech
+    stray = "Temo di non sapere un posto chiamato the poetry corner. So la cassa."
+    result = audit_utterance(stray, Frame.INTENTIONAL, snapshot, language="it")
     assert not result.in_frame and not result.ok
     flagged = [p.split(": ")[-1].split(", ") for p in result.problems if "English words" in p]
     assert flagged and "the" in flagged[0], result.problems
