@@ -78,7 +78,7 @@ def episode_about(snapshot: Snapshot | None, decision: Decision | None) -> Episo
     return eps[-1]
 
 
-def _said(text: str) -> str:
+def quotable(text: str) -> str:
     """The user's words, safe inside “ ”: one line, no quotes or braces, short."""
     t = " ".join(re.sub(r"[\x00-\x1f\x7f\"“”{}]", " ", text or "").split()).rstrip(".!?")
     return t if len(t) <= WORDS_SAID_MAX else t[: WORDS_SAID_MAX - 1].rstrip() + "…"
@@ -113,7 +113,7 @@ def past_fields(
     _, foil = contrast_places(decision)
     if foil:
         names = decision.option_names if isinstance(decision, Alternatives) else ()
-        f["foil"] = _said(
+        f["foil"] = quotable(
             names[1] if len(names) == 2 and names[1] else foil.replace("_", " ") if place is None else place(foil)
         )
     ep = episode_about(snapshot, decision)
@@ -134,10 +134,10 @@ def past_fields(
         ep_by=ep.requested_by,
         ep_meaning=ep.meaning,
     )
-    if ep.words and _said(ep.words):
-        f["ep_words"] = _said(ep.words)
+    if ep.words and quotable(ep.words):
+        f["ep_words"] = quotable(ep.words)
     if ep.reason:
-        f["ep_reason"] = _said(ep.reason if say is None else say("error", ep.reason))
+        f["ep_reason"] = quotable(ep.reason if say is None else say("error", ep.reason))
     return f
 
 
@@ -281,4 +281,5 @@ __all__ = [
     "episode_span",
     "past_claim_problem",
     "past_fields",
+    "quotable",
 ]

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import tempfile
 import time
 from pathlib import Path
@@ -161,6 +162,7 @@ def narrate(
     ``language``: the item's; another than English is said by the backend's narrator in it (its prompts or phrasings).
     ``user_text``: the study file's text in that language of each say step, in order: the user's lines
     show it (``text``) and keep the English words the command layer read (``command``)."""
+    from core.language.past import quotable
     from core.stimuli.renarrate import renarrate_lines
 
     t0 = time.perf_counter()
@@ -171,15 +173,16 @@ def narrate(
         behaviour["chat"], frame, narrator, behaviour["seed"], behaviour.get("transitions", ())
     )
     kept, latencies = [], []
-    said = iter(user_text or ())
+    said, shown = iter(user_text or ()), {}  # shown: the English words quoted -> the language's text
     for line in lines:
         line, wall = _split_wall_clock(line)
         if language != "en" and line.get("role") == "robot":
-            line = {**line, "language": language}
+            line = {**line, "text": _requoted(str(line.get("text", "")), shown), "language": language}
         elif user_text is not None and line.get("role") == "user":
             text = next(said, None)
             if text is None:
                 raise ValueError(f"the chat has more user lines than the task's {len(user_text)} say step text(s)")
+            shown[quotable(str(line.get("text", "")))] = quotable(text)
             line = {**line, "text": text, "command": line.get("text", ""), "language": language}
         kept.append(line)
         if wall and line.get("role") == "robot":
@@ -193,6 +196,12 @@ def narrate(
             sources[str(line.get("source"))] = sources.get(str(line.get("source")), 0) + 1
     info = {"robot_lines": sum(sources.values()), "sources": sources, "problems": problems}
     return {"files": files, "info": info, "log": {"wall_s": time.perf_counter() - t0, "latencies": latencies}}
+
+
+def _requoted(text: str, shown: dict[str, str]) -> str:
+    """A robot line with the user's words it quotes back (“...”, core.language.past.quotable) in the
+    language the user's lines are shown in, where the study file gave them."""
+    return re.sub(r"“([^”]*)”", lambda m: f"“{shown.get(m.group(1), m.group(1))}”", text) if shown else text
 
 
 def _targets(events: list[dict[str, Any]]) -> list[tuple[float, float, str | None]]:
