@@ -109,11 +109,17 @@ class PrefixStates:
         llama = self.llama
         read = (llama_cpp.llama_token * llama.n_ctx())()
         n = ctypes.c_size_t(0)
-        if not (
+        loaded = (
             len(ids) <= llama.n_ctx()
             and llama_cpp.llama_state_load_file(llama._ctx.ctx, _fd_path(f), read, llama.n_ctx(), ctypes.byref(n))
             and list(read[: n.value]) == list(ids)
-        ):
+        )
+        return self._restored(ids, bool(loaded))
+
+    def _restored(self, ids: Sequence[int], loaded: bool) -> bool:
+        """After a state load: the KV cache holds ``ids`` (``loaded``), or is emptied to evaluate from scratch."""
+        llama = self.llama
+        if not loaded:
             llama.reset()  # a state that does not fit: evaluate from scratch
             llama._ctx.kv_cache_seq_rm(-1, 0, -1)
             return False
@@ -179,14 +185,7 @@ class PrefixStates:
             fits = fits and llama_cpp.llama_state_set_data(llama._ctx.ctx, src, size) == size
         finally:
             del src, view  # a map closes only once no ctypes view of it is left
-        if not fits:
-            llama.reset()  # a state that does not fit: evaluate from scratch
-            llama._ctx.kv_cache_seq_rm(-1, 0, -1)
-            return False
-        llama.input_ids[: len(ids)] = ids
-        llama.n_tokens = len(ids)
-        llama._requires_eval = True  # the logits are not part of the saved state
-        return True
+        return self._restored(ids, fits)
 
     def common_prefix(self, tokens: Sequence[int]) -> int:
         """How many leading ``tokens`` the KV cache holds already."""
