@@ -221,7 +221,7 @@ def _quality_main() -> None:
                         scene = small.sim._scene
                         with scene.ctx:
                             raw = scene._target(w, h)[0].read(components=1, attachment=-1, dtype="f4")
-                        d = np.frombuffer(raw, dtype="f4").reshape(h, w)[::-1]
+                        d = np.frombuffer(raw, dtype="f4").reshape(h, w)  # top row first (drawn mirrored)
                         z = 0.02 * 30.0 / (30.0 - d * (30.0 - 0.02))  # metres (the projection's near and far)
                         jump = np.zeros((h, w), dtype=bool)
                         for axis in (0, 1):

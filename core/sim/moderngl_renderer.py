@@ -4,8 +4,10 @@ The camera rides on the robot, so the world it sees never moves: the light of ev
 with soft shadows, a sky and ground ambient, ambient occlusion near walls and furniture) is
 computed once per world into a light map (:class:`Scene`, see :mod:`core.sim.scene` for the quads
 and their atlas), and each frame is one textured rasterisation of the static scene multiplied by
-that light, with FXAA over the edges (an edge pass, then the filter on the marked pixels only). The
-frame comes back top row first, straight into the returned array. The GL context is headless EGL
+that light, with FXAA over its geometric edges: the boxes' edges are drawn as wide lines into a depth
+mark, and the filter runs on the marked pixels only (texture detail stays sharp, and a frame pays
+for the few blocks an edge crosses, not for a full-screen edge search). The scene is drawn mirrored in
+y, so the frame comes back top row first, straight into the returned array. The GL context is headless EGL
 (``moderngl.create_standalone_context(backend="egl")``): Mesa's llvmpipe on a machine without a GPU,
 the GPU's driver where there is one.
 
@@ -28,10 +30,10 @@ from typing import Any
 import numpy as np
 
 from core.errors import MentalistError
-from core.sim.scene import FLAT, world_quads
+from core.sim.scene import FLAT, world_edges, world_quads
 from core.world import Box, World
 
-BAKE_VERSION = 1
+BAKE_VERSION = 2  # 2: FXAA at the geometric edges only (1: at every luma edge, textures' too)
 SKY_RGB = (0.7, 0.7, 0.8)  # the background, as PyBullet's EGL plugin clears it
 SUN_RGB = (0.345, 0.335, 0.31)  # core.sim.renderer.LIGHT_COLOR, as strong as the EGL plugin's lit floor
 SKY_AMBIENT = (0.7, 0.71, 0.76)  # from above
@@ -40,10 +42,12 @@ SUN_RADIUS = 0.02  # rad: the light's apparent size, how fast a shadow's edge so
 SHADOW_MAP = 2048
 HEIGHTFIELD_CELL = 0.03  # m: the furniture's heights for ambient occlusion
 AO_STRENGTH = 0.75
-# Edges: FXAA, one full-screen pass. On llvmpipe 4x MSAA costs about three times the frame (measured
-# 640x480: 9 ms plain, 16 ms with FXAA, 27-50 ms with 2x-4x MSAA), anisotropic filtering (4x) ten
-# times; trilinear mipmaps keep the distant floor from shimmering.
+# Edges: FXAA over the marked geometric edges. On llvmpipe 4x MSAA costs about three times the frame
+# (measured 640x480: 9 ms plain, 16 ms with full-screen FXAA, 27-50 ms with 2x-4x MSAA), anisotropic
+# filtering (4x) ten times; trilinear mipmaps keep the distant floor from shimmering.
 FXAA = True
+EDGE_WIDTH = 3.0  # px: the mark along an edge, wide enough for the filter's pixels on both of its sides
+MIRROR = np.diag([1.0, -1.0, 1.0, 1.0])  # the scene drawn upside down: its rows read back top first
 
 
 class GLUnavailable(MentalistError, RuntimeError):
@@ -281,14 +285,33 @@ out vec4 color;
 void main() { color = vec4(0.9, 0.1, 0.1, 1.0); }
 """
 # FXAA in the compact form of mattdesl/glsl-fxaa (after Timothy Lottes' FXAA): edges found from the
-# luma of the four diagonal neighbours, blurred along the edge only. Two passes, because llvmpipe runs
-# both sides of a branch: the edge pass (_EDGE_FS) copies every pixel and marks the edges in the depth
-# buffer, then _FXAA_FS, depth-tested against the mark, shades only the blocks of pixels that hold an
-# edge (llvmpipe skips a block whose pixels all fail an early depth test). Both read the scene through
-# ``fc``, gl_FragCoord mirrored in y, so the frame comes out top row first (the video's order) without a
-# flip afterwards, each pixel the very value the one-pass filter gives the unmirrored frame.
-_EDGE_TEST = """
-    ivec2 q = ivec2(fc);
+# luma of the four diagonal neighbours, blurred along the edge only. llvmpipe runs both sides of a
+# branch, so a full-screen filter pays for its four blurred samples at every pixel: instead the boxes'
+# edges are drawn as wide lines into the output's depth buffer (_MARK_VS, depth 0), and the filter,
+# drawn at depth 0.5 against that mark, shades only the marked pixels (llvmpipe skips a block whose
+# pixels all fail an early depth test). Texture edges (book spines, planks' grooves) are not filtered.
+_MARK_VS = """
+#version 330
+uniform mat4 mvp;
+in vec3 in_pos;
+void main() {
+    vec4 p = mvp * vec4(in_pos, 1.0);
+    gl_Position = vec4(p.xy, -0.999 * p.w, p.w);  // at depth 0 (the mark) wherever it lands, clipped at w > 0
+}
+"""
+_MARK_FS = """
+#version 330
+out vec4 color;
+void main() { color = vec4(1.0); }
+"""
+_FXAA_FS = """
+#version 330
+uniform sampler2D frame;
+uniform vec2 inv;
+out vec4 color;
+void main() {
+    vec2 p = gl_FragCoord.xy;
+    ivec2 q = ivec2(p);
     vec3 m = texelFetch(frame, q, 0).rgb;
     vec3 luma = vec3(0.299, 0.587, 0.114);
     float lnw = dot(texelFetch(frame, q + ivec2(-1, -1), 0).rgb, luma);
@@ -298,38 +321,7 @@ _EDGE_TEST = """
     float lm = dot(m, luma);
     float lmin = min(lm, min(min(lnw, lne), min(lsw, lse)));
     float lmax = max(lm, max(max(lnw, lne), max(lsw, lse)));
-    float range = lmax - lmin, edge = max(0.0625, lmax * 0.166);
-"""
-_EDGE_FS = (
-    """
-#version 330
-uniform sampler2D frame;
-uniform float height;
-out vec4 color;
-void main() {
-    vec2 fc = vec2(gl_FragCoord.x, height - gl_FragCoord.y);
-"""
-    + _EDGE_TEST
-    + """
-    color = vec4(m, 1.0);
-    gl_FragDepth = range < 0.999 * edge ? 0.0 : 1.0;  // a hair wider than the filter's own test
-}
-"""
-)
-_FXAA_FS = (
-    """
-#version 330
-uniform sampler2D frame;
-uniform vec2 inv;
-uniform float height;
-out vec4 color;
-void main() {
-    vec2 fc = vec2(gl_FragCoord.x, height - gl_FragCoord.y);
-"""
-    + _EDGE_TEST
-    + """
-    if (range < edge) { color = vec4(m, 1.0); return; }
-    vec2 p = fc;
+    if (lmax - lmin < max(0.0625, lmax * 0.166)) { color = vec4(m, 1.0); return; }
     vec2 dir = vec2(-((lnw + lne) - (lsw + lse)), (lnw + lsw) - (lne + lse));
     float reduce = max((lnw + lne + lsw + lse) * 0.03125, 1.0 / 128.0);
     float rcp = 1.0 / (min(abs(dir.x), abs(dir.y)) + reduce);
@@ -341,7 +333,6 @@ void main() {
     color = vec4((lb < lmin || lb > lmax) ? a : b, 1.0);
 }
 """
-)
 
 
 def heightfield(world: World, boxes: tuple[Box, ...], cell: float = HEIGHTFIELD_CELL) -> tuple[np.ndarray, tuple]:
@@ -420,10 +411,14 @@ class Scene:
                 first += n
                 vao = self._vao(self._draw, rows, "3f 2f 2f 3f", "in_pos", "in_uv", "in_light", "in_tint")
                 self._groups.append((self._texture(q.material), vao))
+            self._mark = self._program(_MARK_VS, _MARK_FS)
+            edges = np.ascontiguousarray(world_edges(world, self.extra), dtype="f4")
+            self._edges = self._keep(
+                ctx.vertex_array(self._mark, [(self._keep(ctx.buffer(edges.tobytes())), "3f", "in_pos")])
+            )
             quad = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype="f4")[None]  # at depth 0.5
-            self._edges = self._program(_FULLSCREEN_VS, _EDGE_FS)
-            self._edges_quad = self._vao(self._edges, quad, "2f", "in_pos")
             self._fxaa = self._program(_FULLSCREEN_VS, _FXAA_FS)
+            self._fxaa["frame"].value = 0
             self._screen = self._vao(self._fxaa, quad, "2f", "in_pos")
         self._targets: dict[tuple[int, int], tuple[Any, Any, Any]] = {}
 
@@ -529,6 +524,7 @@ class Scene:
         shadow_fbo.use()
         shadow_fbo.clear(1.0, 1.0, 1.0, 1.0, depth=1.0)
         ctx.enable(moderngl.DEPTH_TEST)
+        ctx.depth_func = "<"  # the context's state is shared: a frame drawn before leaves its own
         shadow_vao.render(moderngl.TRIANGLES)
         # The atlas: each tile drawn half a texel beyond its corner texels' centres, so every texel is covered.
         heights = self._keep(
@@ -583,7 +579,8 @@ class Scene:
         return data.copy()
 
     def _target(self, width: int, height: int) -> tuple[Any, Any, Any]:
-        """The frame buffers of one image size: the scene's (colour texture + depth) and the FXAA pass's."""
+        """The frame buffers of one image size: the scene's (colour texture + depth) and the output's
+        (colour + the edge mark's depth)."""
         import moderngl
 
         if (width, height) not in self._targets:
@@ -595,7 +592,7 @@ class Scene:
             out = self._keep(
                 ctx.framebuffer(
                     [self._keep(ctx.renderbuffer((width, height), 4))],
-                    self._keep(ctx.depth_renderbuffer((width, height))),  # the edge pass's mark
+                    self._keep(ctx.depth_renderbuffer((width, height))),  # the edge mark
                 )
             )
             self._targets[(width, height)] = (scene, colour, out)
@@ -607,14 +604,14 @@ class Scene:
         with self.ctx:
             self._scene_pass(view, proj, width, height)
             if not FXAA:
-                data = self._target(width, height)[0].read(components=4, alignment=1)
-                return np.frombuffer(data, dtype=np.uint8).reshape(height, width, 4)[::-1, :, :3].copy()
-            self._edge_pass(width, height)
-            self._fxaa_pass()
+                return self._read(width, height, 0)
+            self._copy_pass(width, height)
+            self._mark_pass(view, proj, width, height)
+            self._fxaa_pass(width, height)
             return self._read(width, height)
 
     def _scene_pass(self, view: np.ndarray, proj: np.ndarray, width: int, height: int) -> None:
-        """The textured, lit scene into the colour texture of this size."""
+        """The textured, lit scene into the colour texture of this size, upside down (top row first)."""
         import moderngl
 
         ctx = self.ctx
@@ -622,40 +619,55 @@ class Scene:
         scene.use()
         scene.clear(*SKY_RGB, 1.0, depth=1.0)
         ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)  # back faces unseen, as the EGL plugin draws
+        ctx.front_face = "cw"  # the mirror turns every face's winding
         ctx.depth_func = "<"
-        self._draw["mvp"].write(_mat(proj @ view))
+        self._draw["mvp"].write(_mat(MIRROR @ proj @ view))
         self._lightmap.use(1)
         for texture, vao in self._groups:
             texture.use(0)
             vao.render(moderngl.TRIANGLES)
+        ctx.front_face = "ccw"
 
-    def _edge_pass(self, width: int, height: int) -> None:
-        """Every pixel of the scene into the output, mirrored, and the edges marked in its depth buffer."""
+    def _copy_pass(self, width: int, height: int) -> None:
+        """The scene's colour into the output (a blit: llvmpipe copies the memory)."""
+        scene, _, out = self._target(width, height)
+        self.ctx.copy_framebuffer(out, scene)
+
+    def _mark_pass(self, view: np.ndarray, proj: np.ndarray, width: int, height: int) -> None:
+        """The edge mark into the output's depth (its colour untouched): every box edge a wide line at
+        depth 0 (hidden ones too: the filter leaves a pixel with no edge as it is), the rest at 1."""
         import moderngl
 
         ctx = self.ctx
-        _, colour, out = self._target(width, height)
+        out = self._target(width, height)[2]
         out.use()
+        out.color_mask = (False, False, False, False)
+        out.clear(depth=1.0)
         ctx.disable(moderngl.CULL_FACE)
         ctx.enable(moderngl.DEPTH_TEST)
-        colour.use(0)
-        for program in (self._edges, self._fxaa):
-            program["frame"].value = 0
-            program["height"].value = float(height)
-        self._fxaa["inv"].value = (1.0 / width, 1.0 / height)
-        ctx.depth_func = "1"  # the edge pass writes every pixel, and the mark: depth 1 at an edge, else 0
-        self._edges_quad.render(moderngl.TRIANGLES)
+        ctx.depth_func = "1"
+        ctx.line_width = EDGE_WIDTH
+        self._mark["mvp"].write(_mat(MIRROR @ proj @ view))
+        self._edges.render(moderngl.LINES)
+        out.color_mask = (True, True, True, True)
+        out.use()  # moderngl sets a framebuffer's colour mask in GL when it is bound
 
-    def _fxaa_pass(self) -> None:
-        """The filter over the marked pixels (after :meth:`_edge_pass`, into the same output)."""
+    def _fxaa_pass(self, width: int, height: int) -> None:
+        """The filter over the marked pixels (after :meth:`_mark_pass`, into the same output)."""
         import moderngl
 
-        self.ctx.depth_func = "<"  # the quad's 0.5 passes where the mark is 1
+        ctx = self.ctx
+        self._target(width, height)[1].use(0)
+        self._fxaa["inv"].value = (1.0 / width, 1.0 / height)
+        ctx.disable(moderngl.CULL_FACE)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.depth_func = ">="  # the quad's 0.5 passes where the mark's 0 is
         self._screen.render(moderngl.TRIANGLES)
 
-    def _read(self, width: int, height: int) -> np.ndarray:
-        image = np.empty((height, width, 3), dtype=np.uint8)  # rows already top first (mirrored in the passes)
-        self._target(width, height)[2].read_into(image, components=3, alignment=1)
+    def _read(self, width: int, height: int, which: int = 2) -> np.ndarray:
+        """The RGB image of the output (``which`` 2) or of the scene pass (0), rows top first (drawn mirrored)."""
+        image = np.empty((height, width, 3), dtype=np.uint8)
+        self._target(width, height)[which].read_into(image, components=3, alignment=1)
         return image
 
     def pass_costs(self, view: np.ndarray, proj: np.ndarray, width: int, height: int, repeat: int = 20) -> dict:
@@ -690,8 +702,9 @@ class Scene:
                 "clear + read-back (floor)": clear_read,
                 "full-screen pass, one texel fetch a pixel (floor)": one_fetch,
                 "scene pass (albedo x light map)": lambda: self._scene_pass(view, proj, width, height),
-                "edge pass (copy + edge mark)": lambda: self._edge_pass(width, height),
-                "FXAA pass (marked blocks only)": self._fxaa_pass,
+                "copy into the output (blit)": lambda: self._copy_pass(width, height),
+                "edge mark (box edges as lines)": lambda: self._mark_pass(view, proj, width, height),
+                "FXAA pass (marked pixels only)": lambda: self._fxaa_pass(width, height),
                 "read-back RGB": lambda: self._read(width, height),
             }
             spent = dict.fromkeys(steps, 0.0)

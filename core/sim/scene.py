@@ -6,6 +6,9 @@ so the moderngl renderer (:mod:`core.sim.moderngl_renderer`) shows the same text
 places. A box whose kind has no material, or whose texture is missing, is a flat-coloured box;
 so is the floor without one.
 
+:func:`world_edges` gives the boxes' twelve edges (and the floor's four): where a silhouette or a crease
+can show, the pixels the renderer's anti-aliasing looks at.
+
 Each quad also gets a tile of its own in a light-map atlas (``LIGHTMAP_DENSITY`` texels a metre),
 its corners on the centres of the tile's corner texels: two quads that meet compute the light of
 their common edge at the same points, so no seam shows between cells.
@@ -121,6 +124,29 @@ def world_quads(world: World, extra: tuple[Box, ...] = ()) -> list[QuadSet]:
     return out
 
 
+def world_edges(world: World, extra: tuple[Box, ...] = ()) -> np.ndarray:
+    """The segments (n, 2, 3) along every edge of every box (``extra`` ones too) as drawn, and of the floor.
+
+    A box is as tall as :func:`world_quads` draws it (a textured wall to the display height), so its
+    edges are where its faces meet each other and the floor: every geometric edge a frame can show.
+    """
+    from core.sim.meshes import WALL_DISPLAY_HEIGHT
+
+    x0, x1, y0, y1 = world.x_min - 1, world.x_max + 1, world.y_min - 1, world.y_max + 1
+    floor = np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
+    segments = [np.stack([floor, np.roll(floor, -1, axis=0)], axis=1)]
+    unit = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (0.0, 1.0)])  # corner k: bits x y z
+    pairs = [(a, a | bit) for a in range(8) for bit in (4, 2, 1) if not a & bit]
+    for box in (*world.boxes, *extra):
+        textured = _material(world, box.kind) is not None
+        top = max(box.sz, WALL_DISPLAY_HEIGHT) if box.kind == "wall" and textured else box.sz
+        c, s = math.cos(box.yaw), math.sin(box.yaw)
+        local = unit * np.array([box.sx, box.sy, top])
+        corners = local @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) + np.array([box.x, box.y, 0.0])
+        segments.append(np.stack([corners[[a for a, _ in pairs]], corners[[b for _, b in pairs]]], axis=1))
+    return np.concatenate(segments)
+
+
 @dataclass(frozen=True)
 class Atlas:
     """Where each quad's light lives: its tile (x, y, w, h in texels, (n, 4)) in a ``size`` atlas."""
@@ -157,4 +183,4 @@ def pack(corners: np.ndarray, density: float = LIGHTMAP_DENSITY, width: int = AT
     return Atlas(tiles, (width, height))
 
 
-__all__ = ["Atlas", "QuadSet", "pack", "world_quads"]
+__all__ = ["Atlas", "QuadSet", "pack", "world_edges", "world_quads"]

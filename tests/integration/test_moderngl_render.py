@@ -107,28 +107,48 @@ def test_two_renders_of_a_pose_are_the_same_bytes_baked_afresh_or_from_the_file(
     assert len({img.tobytes() for img in images}) == 1
 
 
-def test_the_two_pass_fxaa_gives_the_one_pass_filter_s_bytes() -> None:
-    """The edge pass marks every pixel the filter would change, so filtering only the marked blocks gives
-    the bytes of the filter run over every pixel (the frame's look does not depend on the skipping)."""
+def test_fxaa_runs_on_the_marked_box_edges_and_nowhere_else() -> None:
+    """The boxes' edges are marked, every silhouette among them; the frame is the filter's output at the
+    marked pixels (the very bytes of the filter run over every pixel) and the sharp scene elsewhere,
+    where a full-screen filter would have blurred texture detail."""
     import moderngl
 
+    w, h = 320, 240
     scene = gl.Scene(load_world("bookstore"))
     view = gl.look_at(np.array([0.5, 1.0, 0.2]), np.array([0.5, 0.0, 0.2]), np.array([0.0, 0.0, 1.0]))
     proj = gl.perspective(45.0, 4 / 3, 0.02, 30.0)
+
+    def depth(fbo: object) -> np.ndarray:
+        return np.frombuffer(fbo.read(components=1, attachment=-1, dtype="f4"), dtype="f4").reshape(h, w)
+
     try:
-        image = scene.render(view, proj, 160, 120)
+        image = scene.render(view, proj, w, h)
         with scene.ctx:
-            scene._scene_pass(view, proj, 160, 120)
-            scene._edge_pass(160, 120)
-            unfiltered = scene._read(160, 120)
-            scene.ctx.disable(moderngl.DEPTH_TEST)  # the filter over every pixel, as one pass
-            scene._fxaa_pass()
-            everywhere = scene._read(160, 120)
+            scene._scene_pass(view, proj, w, h)
+            scene_fbo, _, out = scene._target(w, h)
+            z = 0.02 * 30.0 / (30.0 - depth(scene_fbo) * (30.0 - 0.02))  # metres
+            scene._copy_pass(w, h)
+            unfiltered = scene._read(w, h)
+            scene._mark_pass(view, proj, w, h)
+            mark = depth(out) < 0.5
+            out.color_mask = (False, False, False, False)
+            out.clear(depth=0.0)  # every pixel marked: the filter over the whole frame
+            out.color_mask = (True, True, True, True)
+            out.use()
+            scene._fxaa_pass(w, h)
+            everywhere = scene._read(w, h)
+            scene.ctx.disable(moderngl.DEPTH_TEST)
     finally:
         scene.close()
     changed = (image != unfiltered).any(axis=2)
-    assert 0.005 < changed.mean() < 0.6  # the filter changes edge pixels (160x120: the textures hold many)
-    assert image.tobytes() == everywhere.tobytes()
+    assert 0.001 < changed.mean() < 0.1 and not changed[~mark].any()
+    assert image[mark].tobytes() == everywhere[mark].tobytes()
+    assert (everywhere != unfiltered).any(axis=2)[~mark].mean() > 0.01  # texture edges a full filter would blur
+    # Silhouettes: a jump of over 15% in depth to the next pixel (the grazing floor's rows step by less).
+    jump = np.zeros((h, w), dtype=bool)
+    jump[1:, :] |= np.abs(np.diff(z, axis=0)) / np.minimum(z[1:], z[:-1]) > 0.15
+    jump[:, 1:] |= np.abs(np.diff(z, axis=1)) / np.minimum(z[:, 1:], z[:, :-1]) > 0.15
+    assert jump.sum() > 300 and mark[jump].all()
 
 
 def test_the_camera_pane_draws_with_moderngl_and_sees_a_box_dropped_in() -> None:
