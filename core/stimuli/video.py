@@ -67,11 +67,19 @@ def x264_asm(cpuinfo: str | None = None) -> str | None:
 
 _x264_asm = cache(x264_asm)  # this machine's, read once
 
+# x264's superfast preset with veryfast's macroblock tree and 10-frame look-ahead put back: on the
+# front view of the 56 s task (640x480, crf 20, one thread) 3.8 ms a frame against veryfast's 7.3,
+# 2.32 MB against 2.05 and 43.2 dB against 43.5 (PSNR of the decoded frames); plain superfast (no
+# macroblock tree) is as fast but 2.4 times the file. The plan view: 1.1 against 1.4 ms a frame.
+PRESET = "superfast"
+X264_PARAMS = "mbtree=1:rc-lookahead=10"
+
 
 class VideoWriter:
     """An H.264 (libx264, yuv420p) MP4 written one RGB frame at a time.
 
-    Frames of another size than the video's are scaled by swscale (bilinear). ``threads=1``
+    Frames of another size than the video's are scaled by swscale (bilinear). ``preset`` is
+    :data:`PRESET` (with :data:`X264_PARAMS`) unless told otherwise. ``threads=1``
     keeps the encoder on one core (the other renders the other view) and, with
     :func:`x264_asm`, its output deterministic.
     """
@@ -83,7 +91,7 @@ class VideoWriter:
         size: Sequence[int],
         *,
         crf: int = 20,
-        preset: str = "veryfast",
+        preset: str = PRESET,
         threads: int = 1,
     ) -> None:
         import av
@@ -94,9 +102,12 @@ class VideoWriter:
         # faststart puts the index first: online studies stream the stimuli.
         self._container = av.open(str(self.path), mode="w", options={"movflags": "+faststart"})
         options = {"crf": str(crf), "preset": preset, "threads": str(threads)}
+        params = [X264_PARAMS] if preset == PRESET else []
         asm = _x264_asm()
         if asm:
-            options["x264-params"] = f"asm={asm}"
+            params.append(f"asm={asm}")
+        if params:
+            options["x264-params"] = ":".join(params)
         stream = self._container.add_stream("libx264", rate=self.fps, options=options)
         stream.width, stream.height = self.width, self.height
         stream.pix_fmt = "yuv420p"
