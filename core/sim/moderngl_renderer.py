@@ -411,6 +411,11 @@ class Scene:
                 first += n
                 vao = self._vao(self._draw, rows, "3f 2f 2f 3f", "in_pos", "in_uv", "in_light", "in_tint")
                 self._groups.append((self._texture(q.material), vao))
+            # The floor last: what the walls and furniture hide of it then fails the early depth test
+            # instead of being shaded and drawn over (in a bookstore frame 1.24 fragments shaded a pixel, not 1.30).
+            floor = world.material("floor")
+            last = [k for k, q in enumerate(sets) if q.material == floor]
+            self._groups = [g for k, g in enumerate(self._groups) if k not in last] + [self._groups[k] for k in last]
             self._mark = self._program(_MARK_VS, _MARK_FS)
             edges = np.ascontiguousarray(world_edges(world, self.extra), dtype="f4")
             self._edges = self._keep(
