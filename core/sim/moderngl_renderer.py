@@ -401,21 +401,17 @@ class Scene:
             self._lightmap = self._bake(sets, corners, atlas)
             self._draw = self._program(_DRAW_VS, _DRAW_FS)
             self._draw["albedo"].value, self._draw["lightmap"].value = 0, 1
-            self._groups = []
-            first = 0
+            rows, first = [], 0
             for q in sets:
                 n = len(q.corners)
-                rows = np.concatenate(
-                    [q.corners, q.uv, light_uv[first : first + n], np.repeat(q.tints[:, None, :], 4, axis=1)], axis=2
-                )
+                tints = np.repeat(q.tints[:, None, :], 4, axis=1)
+                rows.append((q.material, np.concatenate([q.corners, q.uv, light_uv[first : first + n], tints], axis=2)))
                 first += n
-                vao = self._vao(self._draw, rows, "3f 2f 2f 3f", "in_pos", "in_uv", "in_light", "in_tint")
-                self._groups.append((self._texture(q.material), vao))
             # The floor last: what the walls and furniture hide of it then fails the early depth test
             # instead of being shaded and drawn over (in a bookstore frame 1.24 fragments shaded a pixel, not 1.30).
             floor = world.material("floor")
-            last = [k for k, q in enumerate(sets) if q.material == floor]
-            self._groups = [g for k, g in enumerate(self._groups) if k not in last] + [self._groups[k] for k in last]
+            self._rows = [r for r in rows if r[0] != floor] + [r for r in rows if r[0] == floor]
+            self._groups = self._draw_groups(self._draw)
             self._mark = self._program(_MARK_VS, _MARK_FS)
             edges = np.ascontiguousarray(world_edges(world, self.extra), dtype="f4")
             self._edges = self._keep(
@@ -440,7 +436,24 @@ class Scene:
         vbo = self._keep(ctx.buffer(np.ascontiguousarray(quads, dtype="f4").tobytes()))
         base = np.arange(len(quads), dtype="i4")[:, None] * 4
         ibo = self._keep(ctx.buffer((base + np.array([0, 1, 2, 0, 2, 3], dtype="i4")).astype("i4").tobytes()))
-        return self._keep(ctx.vertex_array(program, [(vbo, fmt, *names)], index_buffer=ibo, index_element_size=4))
+        arrays = [(vbo, fmt, *names)]  # an input the program does not read is skipped (the benchmark's variants)
+        return self._keep(ctx.vertex_array(program, arrays, index_buffer=ibo, index_element_size=4, skip_errors=True))
+
+    def _draw_groups(self, program: Any) -> list[tuple[Any, Any]]:
+        """The scene's faces through ``program``, a (texture, vertex array) pair per material, in drawing order."""
+        fmt = ("3f 2f 2f 3f", "in_pos", "in_uv", "in_light", "in_tint")
+        return [(self._texture(material), self._vao(program, quads, *fmt)) for material, quads in self._rows]
+
+    def through(self, fragment_shader: str) -> tuple[Any, list[tuple[Any, Any]]]:
+        """A program of ``fragment_shader`` (the scene pass's inputs: ``uv``, ``light_uv``, ``tint``, samplers
+        ``albedo`` 0 and ``lightmap`` 1) and the scene's draw groups through it; for the benchmark of the scene
+        pass's parts (:mod:`bench.scene_parts`): set them as ``_draw`` and ``_groups`` to draw with it."""
+        with self.ctx:
+            program = self._program(_DRAW_VS, fragment_shader)
+            for name, unit in (("albedo", 0), ("lightmap", 1)):
+                if name in program:
+                    program[name].value = unit
+            return program, self._draw_groups(program)
 
     def _texture(self, name: str) -> Any:
         """The material's shipped texture with mipmaps (a white texel for flat colours), made once per process."""
