@@ -54,6 +54,18 @@ class Belief:
         assert self.category in CATEGORIES, self.category
         assert self.source in SOURCES, self.source
 
+    def fields(self) -> dict[str, Any]:
+        """The belief as a dict, its content as it is (``asdict`` would deep-copy it): for a recorded
+        payload, which ``json_safe`` copies next. A keyframe or a transition holds every belief, up to
+        200 episodes among them, so the copy ``asdict`` makes was the larger part of recording them."""
+        return {
+            "category": self.category,
+            "key": self.key,
+            "content": self.content,
+            "confidence": self.confidence,
+            "source": self.source,
+        }
+
     def describe(self) -> str:
         """The content as one short line (for tables)."""
         return ", ".join(f"{k}={_fmt(v)}" for k, v in self.content.items())
@@ -106,7 +118,7 @@ class Transition:
         return {
             "t": self.t,
             "event": asdict(self.event),
-            "beliefs": [asdict(b) for b in self.beliefs],
+            "beliefs": [b.fields() for b in self.beliefs],
             "desires": [asdict(d) for d in self.desires],
             "intention": asdict(self.intention) if self.intention else None,
             "actions": [

@@ -163,7 +163,9 @@ class EpisodeState:
     questions: tuple[str, ...] = ()  # the user's questions while it ran
 
     def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
+        # Every field is a plain value, so a shallow dict is asdict's without its deep copy (a
+        # keyframe carries up to 200 episodes four times a second: asdict was a seventh of a soak).
+        d = {name: getattr(self, name) for name in self.__dataclass_fields__}
         d["questions"] = list(self.questions)
         return d
 

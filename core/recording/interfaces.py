@@ -59,7 +59,8 @@ class SessionRecorder(Protocol):
         ...
 
     def json(self, t: float, topic: str, payload: dict[str, Any]) -> None:
-        """A JSON payload on ``topic`` ("/chat", "/events", "/bdi/state", ...)."""
+        """A JSON payload on ``topic`` ("/chat", "/events", "/bdi/state", ...): any value ``json_safe`` takes,
+        converted (copied) by the recorder when it is called."""
         ...
 
     def close(self) -> None:

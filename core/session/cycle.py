@@ -192,7 +192,7 @@ class SessionCore:
                 r.plan(t, plan.poses)
                 self._last_plan_t = t
             if robot.sim.tick % KEYFRAME_EVERY == 0:
-                r.json(t, "/bdi/state", json_safe(self.keyframe(snap)))
+                r.json(t, "/bdi/state", self.keyframe(snap))  # the writer makes it JSON-safe, once
 
         self._record(write)
         if plan is not None and goal is not None:
@@ -205,7 +205,7 @@ class SessionCore:
             "t": snap.t,
             "frame": self.frame.value,
             "snapshot": snap.to_dict(),
-            "beliefs": [asdict(b) for b in agent.beliefs.all()],
+            "beliefs": [b.fields() for b in agent.beliefs.all()],
             "desires": [asdict(d) for d in agent.desires],
             "intention": asdict(agent.intention) if agent.intention else None,
             "chat_count": len(self.transcript),
@@ -221,7 +221,7 @@ class SessionCore:
         for event in events:
             self._record_json("/events", {"t": event.t, "type": event.type, "payload": json_safe(event.payload)})
         for tr in self.agent.last_transitions:
-            self._record_json("/bdi/transition", json_safe(tr.to_dict()))
+            self._record_json("/bdi/transition", tr.to_dict())  # made JSON-safe by the writer
             self._emit(SessionEvent("transition", now, {"transition": tr}))
         rejected = False
         for action in actions:

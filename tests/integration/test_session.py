@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import asdict
 
 import pytest
 
@@ -56,6 +57,10 @@ def test_a_move_command_becomes_desire_intention_and_motion_then_arrival():
     for tr in core.agent.transitions:  # lambda = (e, B, D, I, a)
         d = tr.to_dict()
         assert {"event", "beliefs", "desires", "intention", "actions"} <= set(d)
+    # Every belief's recorded form (shallow, for json_safe to copy) is its whole dataclass, the episode too.
+    beliefs = core.agent.beliefs.all()
+    assert "episodes" in {b.category for b in beliefs}
+    assert [b.fields() for b in beliefs] == [asdict(b) for b in beliefs]
     core.close()
 
 

@@ -102,6 +102,14 @@ def test_templates_use_only_known_fields(narrator: RulesNarrator) -> None:
                     assert template_fields(t) <= known, (frame, situation, case, t)
 
 
+def test_an_episode_s_recorded_form_is_its_whole_dataclass_and_reads_back() -> None:
+    from dataclasses import asdict
+
+    ep = EpisodeState(3, "cash", "cash desk", 4.0, 19.5, "succeeded", words="pay", questions=("why?", "where?"))
+    assert ep.to_dict() == {**asdict(ep), "questions": ["why?", "where?"]}
+    assert EpisodeState.from_dict(ep.to_dict()) == ep
+
+
 def test_narrate_returns_a_rules_utterance(narrator: RulesNarrator) -> None:
     snap = moving()
     u = narrator.narrate("answer_position", Frame.MECHANISTIC, snap, None, random.Random(3))
