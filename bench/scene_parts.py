@@ -19,14 +19,6 @@ from typing import Any
 
 import numpy as np
 
-HEAD = """#version 330
-uniform sampler2D albedo;
-uniform sampler2D lightmap;
-in vec2 uv;
-in vec2 light_uv;
-in vec3 tint;
-out vec4 color;
-"""
 VARIANTS = {
     "flat colours (no texture)": "void main() { color = vec4(tint * vec3(uv, 0.5), 1.0); }",
     "albedo only (trilinear)": "void main() { color = vec4(texture(albedo, uv).rgb * tint, 1.0); }",
@@ -73,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     drawn = (scene._draw, scene._groups)
     variants: dict[str, tuple[Any, list[Any], int | None]] = {"the scene pass as drawn": (*drawn, None)}
     for name, body in VARIANTS.items():
-        variants[name] = (*scene.through(HEAD + body), None)
+        variants[name] = (*scene.through(body), None)
     variants["both, albedo LINEAR_MIPMAP_NEAREST"] = (*drawn, moderngl.LINEAR_MIPMAP_NEAREST)
     mipmapped = [t for t, _ in drawn[1] if t.filter[0] == moderngl.LINEAR_MIPMAP_LINEAR]  # not the flat texel
     spent: dict[str, list[float]] = {name: [] for name in variants}

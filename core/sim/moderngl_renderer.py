@@ -256,7 +256,7 @@ void main() {
     gl_Position = mvp * vec4(in_pos, 1.0);
 }
 """
-_DRAW_FS = """
+DRAW_HEAD = """
 #version 330
 uniform sampler2D albedo;
 uniform sampler2D lightmap;
@@ -264,10 +264,15 @@ in vec2 uv;
 in vec2 light_uv;
 in vec3 tint;
 out vec4 color;
+"""  # the scene pass's inputs: its shader, and the benchmark's variants of it (Scene.through)
+_DRAW_FS = (
+    DRAW_HEAD
+    + """
 void main() {
     color = vec4(texture(albedo, uv).rgb * tint * texture(lightmap, light_uv).rgb, 1.0);
 }
 """
+)
 _FULLSCREEN_VS = """
 #version 330
 in vec2 in_pos;
@@ -445,11 +450,11 @@ class Scene:
         return [(self._texture(material), self._vao(program, quads, *fmt)) for material, quads in self._rows]
 
     def through(self, fragment_shader: str) -> tuple[Any, list[tuple[Any, Any]]]:
-        """A program of ``fragment_shader`` (the scene pass's inputs: ``uv``, ``light_uv``, ``tint``, samplers
-        ``albedo`` 0 and ``lightmap`` 1) and the scene's draw groups through it; for the benchmark of the scene
-        pass's parts (:mod:`bench.scene_parts`): set them as ``_draw`` and ``_groups`` to draw with it."""
+        """A program of ``fragment_shader`` (after :data:`DRAW_HEAD`, the scene pass's inputs) and the scene's
+        draw groups through it; for the benchmark of the scene pass's parts (:mod:`bench.scene_parts`): set
+        them as ``_draw`` and ``_groups`` to draw with it."""
         with self.ctx:
-            program = self._program(_DRAW_VS, fragment_shader)
+            program = self._program(_DRAW_VS, DRAW_HEAD + fragment_shader)
             for name, unit in (("albedo", 0), ("lightmap", 1)):
                 if name in program:
                     program[name].value = unit
