@@ -165,7 +165,7 @@ class EpisodeState:
     def to_dict(self) -> dict[str, Any]:
         # Every field is a plain value, so a shallow dict is asdict's without its deep copy (a
         # keyframe carries up to 200 episodes four times a second: asdict was a seventh of a soak).
-        d = {name: getattr(self, name) for name in self.__dataclass_fields__}
+        d = dict(vars(self))  # the fields, in their order
         d["questions"] = list(self.questions)
         return d
 

@@ -107,6 +107,7 @@ def test_an_episode_s_recorded_form_is_its_whole_dataclass_and_reads_back() -> N
 
     ep = EpisodeState(3, "cash", "cash desk", 4.0, 19.5, "succeeded", words="pay", questions=("why?", "where?"))
     assert ep.to_dict() == {**asdict(ep), "questions": ["why?", "where?"]}
+    assert list(ep.to_dict()) == list(asdict(ep))  # the recorded JSON's key order
     assert EpisodeState.from_dict(ep.to_dict()) == ep
 
 
