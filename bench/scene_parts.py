@@ -32,7 +32,7 @@ VARIANTS = {
 def _views(world: str) -> list[tuple[np.ndarray, np.ndarray]]:
     from bench.render import SIZE, _poses, _recording
     from core.sim import moderngl_renderer as gl
-    from core.sim.simulator import CAMERA_HFOV, CAMERA_OFFSET
+    from core.sim.simulator import CAMERA_HFOV, camera_eye
 
     with tempfile.TemporaryDirectory(prefix="mentalist-bench-parts-") as tmp:
         poses = _poses(_recording(Path(tmp), False))[::7]
@@ -40,11 +40,9 @@ def _views(world: str) -> list[tuple[np.ndarray, np.ndarray]]:
     vfov = 2 * math.degrees(math.atan(math.tan(CAMERA_HFOV / 2) * h / w))
     proj = gl.perspective(vfov, w / h, 0.02, 30.0)
     views = []
-    for x, y, yaw in poses:
-        c, s = math.cos(yaw), math.sin(yaw)
-        ex, ey = x + c * CAMERA_OFFSET[0] - s * CAMERA_OFFSET[1], y + s * CAMERA_OFFSET[0] + c * CAMERA_OFFSET[1]
-        eye = np.array([ex, ey, CAMERA_OFFSET[2]])
-        views.append((gl.look_at(eye, eye + np.array([c, s, 0.0]), np.array([0.0, 0.0, 1.0])), proj))
+    for pose in poses:
+        eye, target = camera_eye(*pose)
+        views.append((gl.look_at(np.asarray(eye), np.asarray(target), np.array([0.0, 0.0, 1.0])), proj))
     return views
 
 

@@ -335,11 +335,7 @@ class Simulator:
     def camera_image(self, width: int = 320, height: int = 240) -> np.ndarray:
         """The front camera's RGB image (height x width x 3, uint8), rendered now."""
         truth = self.ground_truth()
-        c, s = math.cos(truth.yaw), math.sin(truth.yaw)
-        ex = truth.x + c * CAMERA_OFFSET[0] - s * CAMERA_OFFSET[1]
-        ey = truth.y + s * CAMERA_OFFSET[0] + c * CAMERA_OFFSET[1]
-        eye = [ex, ey, CAMERA_OFFSET[2]]
-        target = [ex + c, ey + s, CAMERA_OFFSET[2]]
+        eye, target = camera_eye(truth.x, truth.y, truth.yaw)
         aspect = width / height
         vfov = 2 * math.degrees(math.atan(math.tan(CAMERA_HFOV / 2) / aspect))
         if self.renderer == "moderngl":
@@ -370,6 +366,14 @@ class Simulator:
             if other in self._box_ids:
                 names.add(self._box_ids[other])
         return sorted(names)
+
+
+def camera_eye(x: float, y: float, yaw: float) -> tuple[list[float], list[float]]:
+    """Where the front camera is, and a point 1 m ahead of it, with the robot at (x, y, yaw) (world frame)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    ex = x + c * CAMERA_OFFSET[0] - s * CAMERA_OFFSET[1]
+    ey = y + s * CAMERA_OFFSET[0] + c * CAMERA_OFFSET[1]
+    return [ex, ey, CAMERA_OFFSET[2]], [ex + c, ey + s, CAMERA_OFFSET[2]]
 
 
 def _propagate(cov: tuple[float, ...], ds: float, c: float, s: float, var_l: float, var_r: float) -> tuple[float, ...]:

@@ -111,8 +111,6 @@ def test_fxaa_runs_on_the_marked_box_edges_and_nowhere_else() -> None:
     """The boxes' edges are marked, every silhouette among them; the frame is the filter's output at the
     marked pixels (the very bytes of the filter run over every pixel) and the sharp scene elsewhere,
     where a full-screen filter would have blurred texture detail."""
-    import moderngl
-
     w, h = 320, 240
     scene = gl.Scene(load_world("bookstore"))
     view = gl.look_at(np.array([0.5, 1.0, 0.2]), np.array([0.5, 0.0, 0.2]), np.array([0.0, 0.0, 1.0]))
@@ -137,7 +135,6 @@ def test_fxaa_runs_on_the_marked_box_edges_and_nowhere_else() -> None:
             out.use()
             scene._fxaa_pass(w, h)
             everywhere = scene._read(w, h)
-            scene.ctx.disable(moderngl.DEPTH_TEST)
     finally:
         scene.close()
     changed = (image != unfiltered).any(axis=2)
